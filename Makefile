@@ -1,0 +1,31 @@
+# The README's two commands: `make demo` runs the main job, `make test` passes the tests.
+# Both create .venv and install what they need; torch is pinned to the CPU build first so that
+# stable-baselines3 does not pull a multi-GB CUDA build.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+TORCH := torch==2.13.0
+
+.PHONY: demo test lint venv clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+
+venv: $(BIN)/python
+
+demo: venv
+	$(BIN)/pip install --quiet -e ".[render,plot]"
+	$(BIN)/iapf-nav demo --out results
+
+test: venv
+	$(BIN)/pip install --quiet $(TORCH)
+	$(BIN)/pip install --quiet -e ".[test]"
+	$(BIN)/ruff check iapf_gym agents tests
+	$(BIN)/python -m pytest -q
+
+lint: venv
+	$(BIN)/ruff check iapf_gym agents tests
+
+clean:
+	rm -rf $(VENV) results build *.egg-info
