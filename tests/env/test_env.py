@@ -249,3 +249,15 @@ def test_registration_is_idempotent_and_works_in_a_fresh_process() -> None:
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                             check=True, cwd=ROOT)
     assert result.stdout.strip() == "(36,) 1000"
+
+
+def test_human_mode_draws_to_a_window(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")  # a real pygame window on a virtual display
+    env = gym.make("IAPF-Nav-Trap-v0", render_mode="human")
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([0.3, 0.3], np.float32))
+    assert env.render() is None
+    renderer = env.unwrapped._renderer
+    assert renderer is not None and renderer._window.get_size() == (800, 640)
+    env.close()
+    assert env.unwrapped._renderer is None
