@@ -91,8 +91,10 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
     At every step: ``is_success``, ``collision``, ``position`` (m), ``velocity`` (m/s),
     ``distance_to_goal`` (m), ``reward_terms``. At reset also: ``scenario``,
     ``known_obstacles`` ((K, 3) x, y, radius of the static obstacles on the prior map, and no
-    others), ``start``, ``goal``, ``world_size``, ``robot_radius``, ``lidar_angles``,
-    ``lidar_max_range``, ``max_speed``, ``dt``. Planners see only this and the observation.
+    others), ``start``, ``goal``, ``world_size``, ``robot_radius``, ``goal_tolerance``,
+    ``lidar_angles``, ``lidar_max_range``, ``max_speed``, ``dt``. Planners see only this and
+    the observation; ``scenario`` is there for logging and evaluation, since its obstacle list
+    includes what the robot does not know.
 
     ## Arguments
     ```python
@@ -200,6 +202,7 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
             goal=np.array(scenario.goal),
             world_size=np.array(scenario.size),
             robot_radius=scenario.robot_radius,
+            goal_tolerance=scenario.goal_tolerance,
             lidar_angles=self.lidar.angles.copy(),
             lidar_max_range=self.lidar.max_range,
             max_speed=self.world_config.max_speed,

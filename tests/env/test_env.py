@@ -109,7 +109,7 @@ def test_info_keys_and_observation_meaning() -> None:
     observation, info = env.reset(seed=2)
     for key in ("is_success", "collision", "position", "velocity", "distance_to_goal",
                 "reward_terms", "scenario", "known_obstacles", "start", "goal", "world_size",
-                "robot_radius", "lidar_angles", "lidar_max_range", "max_speed", "dt"):
+                "robot_radius", "goal_tolerance", "lidar_angles", "lidar_max_range", "max_speed", "dt"):
         assert key in info, key
     assert env.observation_space.contains(observation)
     np.testing.assert_allclose(observation[:2] * info["world_size"],
