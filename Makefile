@@ -1,4 +1,5 @@
-# The README's two commands: `make demo` runs the main job, `make test` passes the tests.
+# The README's two commands: `make demo` runs the main job (iapf-nav compare: the paper's
+# Figure 3 and the benchmark), `make test` passes the tests.
 # Both create .venv and install what they need; torch is pinned to the CPU build first so that
 # stable-baselines3 does not pull a multi-GB CUDA build.
 PYTHON ?= python3
@@ -15,8 +16,8 @@ $(BIN)/python:
 venv: $(BIN)/python
 
 demo: venv
-	$(BIN)/pip install --quiet -e ".[render,plot]"
-	$(BIN)/iapf-nav demo --out results
+	$(BIN)/pip install --quiet -e ".[eval,render]"
+	$(BIN)/iapf-nav compare --out results
 
 test: venv
 	$(BIN)/pip install --quiet $(TORCH)

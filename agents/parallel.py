@@ -1,0 +1,106 @@
+"""Run independent jobs in order-preserving parallel: local processes or a Ray cluster.
+
+Both backends speak the ``multiprocessing.Pool`` API (``ray.util.multiprocessing.Pool`` is its
+drop-in), and results come back in the order of the inputs, so a caller's output never depends
+on the number of workers or on which worker ran which job. Local workers are started with the
+``spawn`` method: a fresh interpreter per worker, the same on Linux, macOS and Windows, and safe
+with libraries that hold threads (torch). Job functions must therefore be importable module-level
+functions and their arguments picklable.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from collections.abc import Callable, Iterable, Iterator
+from typing import TypeVar
+
+from tqdm import tqdm
+
+__all__ = ["BACKENDS", "available_cores", "parallel_map"]
+
+BACKENDS = ("local", "ray")
+#: Threads per worker for BLAS / OpenMP / torch: the parallelism is across workers.
+_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+Job = TypeVar("Job")
+Result = TypeVar("Result")
+
+
+def available_cores() -> int:
+    """Cores this process may run on (the affinity mask where the platform has one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return max(1, os.cpu_count() or 1)
+
+
+def _single_threaded() -> None:
+    """Worker initialiser: one thread per worker, so W workers use W cores."""
+    for name in _THREAD_VARIABLES:
+        os.environ.setdefault(name, "1")
+
+
+def parallel_map(
+    function: Callable[[Job], Result],
+    jobs: Iterable[Job],
+    workers: int | None = None,
+    backend: str = "local",
+    progress: bool = True,
+    description: str = "jobs",
+) -> list[Result]:
+    """``[function(job) for job in jobs]``, computed by ``workers`` processes, in input order.
+
+    :param function: a module-level function (it is pickled by reference).
+    :param jobs: picklable inputs.
+    :param workers: number of worker processes; ``None`` means all available cores. With 1
+        (and the local backend) the jobs run in this process.
+    :param backend: ``"local"`` (``multiprocessing``, spawn) or ``"ray"``
+        (``ray.util.multiprocessing.Pool``; connects to ``RAY_ADDRESS`` if set, else starts a
+        local Ray instance; needs the ``ray`` extra).
+    :param progress: show a tqdm progress bar (on stderr).
+    :param description: the progress bar's label.
+    :raises ValueError: for an unknown backend or a worker count below 1.
+    :raises ImportError: for ``backend="ray"`` without ray installed.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"expected backend in {list(BACKENDS)}, got {backend!r}")
+    if workers is None:
+        workers = available_cores()
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"expected workers >= 1, got {workers!r}")
+    items = list(jobs)
+    bar = tqdm(total=len(items), desc=description, disable=not progress, unit="ep")
+    try:
+        if backend == "local" and (workers == 1 or len(items) <= 1):
+            return [_tick(bar, function(item)) for item in items]
+        workers = min(workers, max(1, len(items)))
+        # Small chunks keep the workers balanced: episodes vary from 0.01 s to seconds.
+        chunk = max(1, len(items) // (workers * 16))
+        if backend == "ray":
+            return [_tick(bar, r) for r in _ray_imap(function, items, workers, chunk)]
+        context = multiprocessing.get_context("spawn")
+        with context.Pool(workers, initializer=_single_threaded) as pool:
+            return [_tick(bar, r) for r in pool.imap(function, items, chunksize=chunk)]
+    finally:
+        bar.close()
+
+
+def _tick(bar: tqdm, result: Result) -> Result:
+    bar.update(1)
+    return result
+
+
+def _ray_imap(
+    function: Callable[[Job], Result], items: list[Job], workers: int, chunk: int
+) -> Iterator[Result]:
+    try:
+        from ray.util.multiprocessing import Pool
+    except ImportError as error:
+        raise ImportError(
+            "expected ray for --backend ray, got none installed: pip install 'iapf-gym[ray]'"
+        ) from error
+    pool = Pool(processes=workers, initializer=_single_threaded)
+    try:
+        yield from pool.imap(function, items, chunksize=chunk)
+    finally:
+        pool.terminate()
