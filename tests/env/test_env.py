@@ -109,7 +109,8 @@ def test_info_keys_and_observation_meaning() -> None:
     observation, info = env.reset(seed=2)
     for key in ("is_success", "collision", "position", "velocity", "distance_to_goal",
                 "reward_terms", "scenario", "known_obstacles", "start", "goal", "world_size",
-                "robot_radius", "goal_tolerance", "lidar_angles", "lidar_max_range", "max_speed", "dt"):
+                "robot_radius", "goal_tolerance", "lidar_angles", "lidar_max_range", "max_speed",
+                "dt"):
         assert key in info, key
     assert env.observation_space.contains(observation)
     np.testing.assert_allclose(observation[:2] * info["world_size"],
@@ -255,7 +256,7 @@ def test_human_mode_draws_to_a_window(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")  # a real pygame window on a virtual display
     env = gym.make("IAPF-Nav-Trap-v0", render_mode="human")
     env.reset(seed=0)
-    _, _, _, _, info = env.step(np.array([0.3, 0.3], np.float32))
+    env.step(np.array([0.3, 0.3], np.float32))
     assert env.render() is None
     renderer = env.unwrapped._renderer
     assert renderer is not None and renderer._window.get_size() == (800, 640)
