@@ -1,0 +1,173 @@
+"""PPO baseline: training saves a loadable model, seeding is reproducible, the shipped model
+navigates, and bad model files fail clearly."""
+
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from agents.rl import (
+    PPOPolicy,
+    evaluate_model,
+    load_ppo,
+    make_vec_env,
+    rates,
+    read_training_curve,
+    train_ppo,
+)
+from agents.rl_config import (
+    EVAL_SEED_START,
+    TEST_SEEDS,
+    PPOConfig,
+    eval_seeds,
+    training_seed,
+)
+
+ROOT = Path(__file__).resolve().parents[2]
+SHIPPED_MODEL = ROOT / "models" / "ppo_iapf_nav.zip"
+ENV_ID = "IAPF-Nav-v0"
+TINY = PPOConfig(n_steps=256, batch_size=128, n_epochs=2, eval_freq=1024, eval_episodes=2)
+
+
+def _train(tmp_path: Path, name: str, timesteps: int, seed: int, evaluate: bool = False):
+    return train_ppo(ENV_ID, timesteps=timesteps, n_envs=2, seed=seed, out=tmp_path / name,
+                     vec_env="dummy", config=TINY, progress_bar=False, tensorboard_log=None,
+                     evaluate=evaluate)
+
+
+def _first_actions(path: Path) -> np.ndarray:
+    model = load_ppo(path)
+    env = gym.make(ENV_ID)
+    observations = np.stack([env.reset(seed=seed)[0] for seed in range(5)])
+    env.close()
+    actions, _ = model.predict(observations, deterministic=True)
+    return actions
+
+
+def test_short_training_saves_a_loadable_model(tmp_path: Path) -> None:
+    result = _train(tmp_path, "model.zip", timesteps=2048, seed=0, evaluate=True)
+    assert result.path.is_file() and zipfile.is_zipfile(result.path)
+    assert result.timesteps >= 2048
+    assert result.curve and result.curve[-1]["timesteps"] == result.timesteps
+    curve = read_training_curve(tmp_path / "model.md")
+    assert [row["timesteps"] for row in curve] == [p["timesteps"] for p in result.curve]
+    assert curve[-1]["success_rate"] == pytest.approx(result.curve[-1]["success_rate"], abs=0.01)
+    policy = PPOPolicy(result.path)
+    observation, info = gym.make(ENV_ID).reset(seed=0)
+    policy.reset(info)
+    action, state = policy.predict(observation)
+    assert action.shape == (2,) and action.dtype == np.float32 and state is None
+    assert np.all(np.abs(action) <= 1.0)
+    batched, _ = policy.predict(observation[None, :])
+    assert batched.shape == (1, 2)
+
+
+def test_same_seed_gives_the_same_first_actions(tmp_path: Path) -> None:
+    first = _train(tmp_path, "a.zip", timesteps=512, seed=3)
+    second = _train(tmp_path, "b.zip", timesteps=512, seed=3)
+    other = _train(tmp_path, "c.zip", timesteps=512, seed=4)
+    np.testing.assert_array_equal(_first_actions(first.path), _first_actions(second.path))
+    assert not np.array_equal(_first_actions(first.path), _first_actions(other.path))
+
+
+def test_shipped_model_reaches_80_percent_on_20_fixed_seeds() -> None:
+    if not SHIPPED_MODEL.is_file():
+        pytest.fail(f"expected the shipped model at {SHIPPED_MODEL}, got no file")
+    summary = rates(evaluate_model(load_ppo(SHIPPED_MODEL), ENV_ID, TEST_SEEDS[:20]))
+    assert summary["success_rate"] >= 0.8, summary
+
+
+def test_shipped_model_runs_through_the_policy_interface() -> None:
+    if not SHIPPED_MODEL.is_file():
+        pytest.fail(f"expected the shipped model at {SHIPPED_MODEL}, got no file")
+    policy = PPOPolicy(SHIPPED_MODEL)
+    env = gym.make(ENV_ID)
+    observation, info = env.reset(seed=int(TEST_SEEDS[0]))
+    policy.reset(info)
+    for _ in range(20):
+        action, _ = policy.predict(observation, deterministic=True)
+        observation, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            break
+    env.close()
+
+
+def test_missing_model_file_is_a_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(FileNotFoundError, match="expected a trained PPO model file, got no"):
+        load_ppo(tmp_path / "absent.zip")
+    with pytest.raises(FileNotFoundError, match="got no file"):
+        PPOPolicy(tmp_path / "absent.zip")
+
+
+@pytest.mark.parametrize("content", [b"not a zip at all", None])
+def test_corrupt_model_file_is_a_clear_error(tmp_path: Path, content: bytes | None) -> None:
+    path = tmp_path / "corrupt.zip"
+    if content is None:  # a real zip without a model inside
+        with zipfile.ZipFile(path, "w") as archive:
+            archive.writestr("data", "{not json")
+    else:
+        path.write_bytes(content)
+    with pytest.raises(ValueError, match="expected a stable-baselines3"):
+        load_ppo(path)
+
+
+def test_subproc_vec_env_starts_and_steps() -> None:
+    venv = make_vec_env(ENV_ID, n_envs=2, seed=0, vec_env="subproc")
+    try:
+        observations = venv.reset()
+        assert observations.shape == (2, 36)
+        venv.step_async(np.zeros((2, 2), dtype=np.float32))
+        observations, _, _, _ = venv.step_wait()
+        assert observations.shape == (2, 36)
+    finally:
+        venv.close()
+
+
+def test_seed_ranges_are_disjoint() -> None:
+    train = {training_seed(seed, index) for seed in (0, 1, 999_999) for index in (0, 999)}
+    evaluation = set(eval_seeds(1_000))
+    test = set(TEST_SEEDS)
+    assert not (train & evaluation) and not (train & test) and not (evaluation & test)
+    assert min(evaluation) == EVAL_SEED_START
+    with pytest.raises(ValueError, match="expected an integer in"):
+        training_seed(1_000_000, 0)
+
+
+def test_config_rejects_unknown_keys_and_bad_values() -> None:
+    with pytest.raises(ValueError, match="unknown key"):
+        PPOConfig().replace(learning_rat=1e-3)
+    with pytest.raises(ValueError, match="gamma: expected"):
+        PPOConfig(gamma=1.5)
+    with pytest.raises(ValueError, match="vec_env: expected"):
+        make_vec_env(ENV_ID, n_envs=1, seed=0, vec_env="threads")
+
+
+def test_test_seeds_are_the_benchmark_seeds() -> None:
+    from agents.compare import BENCHMARK_SEED
+
+    assert TEST_SEEDS[0] == BENCHMARK_SEED and len(TEST_SEEDS) == 200
+
+
+def test_reading_a_curve_from_a_file_without_one_is_a_clear_error(tmp_path: Path) -> None:
+    path = tmp_path / "notes.md"
+    path.write_text("# no table here\n", encoding="utf-8")
+    with pytest.raises(ValueError, match="expected a training record"):
+        read_training_curve(path)
+
+
+@pytest.mark.slow
+def test_notebook_03_runs_at_reduced_size(monkeypatch: pytest.MonkeyPatch) -> None:
+    nbformat = pytest.importorskip("nbformat")
+    nbclient = pytest.importorskip("nbclient")
+    monkeypatch.setenv("IAPF_NOTEBOOK_QUICK", "1")
+    notebook = nbformat.read(ROOT / "notebooks" / "03_ppo_vs_iapf.ipynb", as_version=4)
+    client = nbclient.NotebookClient(notebook, timeout=300, kernel_name="python3",
+                                     resources={"metadata": {"path": str(ROOT / "notebooks")}})
+    client.execute()
+    errors = [output for cell in notebook.cells if cell.cell_type == "code"
+              for output in cell.get("outputs", []) if output.get("output_type") == "error"]
+    assert not errors
