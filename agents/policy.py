@@ -16,8 +16,8 @@ Every policy speaks stable-baselines3's ``predict`` shape and has one episode-st
 - ``reset(info)`` takes the ``info`` dict that ``env.reset`` returned. A scripted planner reads
   from it only what the environment publishes for planners: ``start``, ``goal``,
   ``world_size``, ``robot_radius``, ``known_obstacles`` (the static known map),
-  ``lidar_angles``, ``lidar_max_range``, ``max_speed``, ``dt`` and ``goal_tolerance`` (never
-  ``info["scenario"].obstacles``, which holds the unknown and moving obstacles too). It must
+  ``lidar_angles``, ``lidar_max_range``, ``max_speed``, ``dt`` and ``goal_tolerance``; never
+  ``info["scenario"]``, whose obstacle list holds the unknown and moving obstacles too. It must
   be called after every ``env.reset``; ``predict`` raises ``RuntimeError`` if it never was.
 - ``predict(observation, state=None, episode_start=None, deterministic=True)`` reads everything
   else from the observation alone, so the evaluator passes nothing but what a learned policy
@@ -54,10 +54,8 @@ import numpy as np
 
 from agents.occupancy import GridSpec, OccupancyGrid, inflated_circles
 
-DEFAULT_GOAL_TOLERANCE = 0.3  # [m], the environment's default
-
-_REQUIRED_INFO_KEYS = ("start", "goal", "world_size", "robot_radius", "known_obstacles",
-                       "lidar_angles", "lidar_max_range", "max_speed")
+_REQUIRED_INFO_KEYS = ("start", "goal", "world_size", "robot_radius", "goal_tolerance",
+                       "known_obstacles", "lidar_angles", "lidar_max_range", "max_speed", "dt")
 
 
 @runtime_checkable
@@ -135,18 +133,13 @@ class EpisodeInfo:
         if known.ndim != 2 or known.shape[1] != 3:
             raise ValueError(f"info['known_obstacles']: expected shape (K, 3), got {known.shape}")
         angles = _vector(info, "lidar_angles")
-        if "goal_tolerance" in info:
-            tolerance = _positive(info, "goal_tolerance")
-        else:  # older infos carry it on the scenario only
-            tolerance = float(getattr(info.get("scenario"), "goal_tolerance",
-                                      DEFAULT_GOAL_TOLERANCE))
         return cls(start=_vector(info, "start", 2), goal=_vector(info, "goal", 2),
                    world_size=_vector(info, "world_size", 2),
                    robot_radius=_positive(info, "robot_radius"), known_obstacles=known.copy(),
                    lidar_angles=angles,
                    lidar_max_range=_positive(info, "lidar_max_range"),
                    max_speed=_positive(info, "max_speed"),
-                   dt=float(info.get("dt", 0.1)), goal_tolerance=tolerance,
+                   dt=_positive(info, "dt"), goal_tolerance=_positive(info, "goal_tolerance"),
                    beam_directions=np.column_stack((np.cos(angles), np.sin(angles))))
 
     @property
