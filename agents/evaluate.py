@@ -66,12 +66,12 @@ __all__ = [
     "EpisodeRecord",
     "EpisodeResult",
     "EpisodeTask",
-    "LearnedPolicy",
     "Suite",
     "Summary",
     "check_policy_spec",
     "evaluate",
     "evaluate_command",
+    "learned_policy",
     "make_policy",
     "make_tasks",
     "markdown_table",
@@ -101,51 +101,30 @@ DEFAULT_ENV_ID = "IAPF-Nav-v0"
 
 
 # -- policies ---------------------------------------------------------------------------------
-class LearnedPolicy:
-    """A stable-baselines3 model behind the project's policy interface (no episode memory).
+def learned_policy(path: str | Path) -> Any:
+    """An :class:`agents.rl.PPOPolicy` for the model at ``path``, loaded once per process.
 
-    The loaded model is cached per process (keyed by the file's path, size and modification
-    time): ``predict`` does not change it, so every episode still starts from the same model.
+    The loaded model is cached (keyed by the file's path, size and modification time):
+    ``predict`` does not change it, so every episode still starts from the same model.
 
-    :param path: the model's ``.zip``, loaded with ``stable_baselines3.PPO.load``.
+    :raises FileNotFoundError: no file at ``path``.
+    :raises ValueError: the file is not a loadable PPO model (:func:`agents.rl.load_ppo`).
     """
+    model_path = Path(path)
+    if not model_path.is_file():
+        raise FileNotFoundError(f"expected a trained model file, got no file at {model_path}")
+    from agents.rl import PPOPolicy  # torch and stable-baselines3: only for ppo: specs
 
-    def __init__(self, path: str | Path) -> None:
-        model_path = Path(path)
-        if not model_path.is_file():
-            raise FileNotFoundError(f"expected a trained model file, got no file at {model_path}")
-        stat = model_path.stat()
-        self.model = _load_ppo(str(model_path.resolve()), stat.st_size, stat.st_mtime_ns)
-
-    def reset(self, info: Mapping[str, Any]) -> None:
-        """Nothing to remember: the model acts on the observation alone."""
-
-    def predict(
-        self,
-        observation: np.ndarray,
-        state: Any = None,
-        episode_start: Any = None,
-        deterministic: bool = True,
-    ) -> tuple[np.ndarray, Any]:
-        action, state = self.model.predict(observation, state, episode_start, deterministic)
-        return np.asarray(action, dtype=np.float32), state
+    stat = model_path.stat()
+    return PPOPolicy(_cached_model(str(model_path.resolve()), stat.st_size, stat.st_mtime_ns))
 
 
 @functools.lru_cache(maxsize=4)
-def _load_ppo(path: str, size: int, mtime_ns: int) -> Any:
-    """``PPO.load`` once per file version (``size`` and ``mtime_ns`` only key the cache)."""
-    try:
-        from stable_baselines3 import PPO
-    except ImportError as error:
-        raise ImportError(
-            "expected stable-baselines3 for a ppo: policy, got none installed: "
-            "pip install 'iapf-gym[rl]'"
-        ) from error
-    try:
-        return PPO.load(path, device="cpu")
-    except Exception as error:  # a corrupt zip raises many kinds of errors
-        raise ValueError(f"expected a stable-baselines3 PPO model at {path}, got one that "
-                         f"does not load ({type(error).__name__}: {error})") from None
+def _cached_model(path: str, size: int, mtime_ns: int) -> Any:
+    """:func:`agents.rl.load_ppo` once per file version (``size``, ``mtime_ns`` key the cache)."""
+    from agents.rl import load_ppo
+
+    return load_ppo(path)
 
 
 def make_policy(spec: str) -> Any:
@@ -167,7 +146,7 @@ def make_policy(spec: str) -> Any:
 
         return IAPFPolicy()
     if spec.startswith("ppo:") and len(spec) > 4:
-        return LearnedPolicy(spec[4:])
+        return learned_policy(spec[4:])
     raise ValueError(f"expected a policy in {list(SCRIPTED_POLICIES)} or ppo:PATH, got {spec!r}")
 
 

@@ -8,8 +8,8 @@ seeds apart, is in :mod:`agents.rl_config`.
 
 The saved model acts on the env's raw observation: the only addition to it, the goal's
 direction and distance (:class:`GoalFeatures`), is computed inside the policy network and
-saved with it, so ``PPO.load`` alone (as in :class:`agents.evaluate.LearnedPolicy`) or
-:func:`load_ppo` give the same actions at evaluation as in training.
+saved with it, so ``PPO.load`` alone or :func:`load_ppo` (as in
+:func:`agents.evaluate.learned_policy`) give the same actions at evaluation as in training.
 
 This module imports torch and stable-baselines3 at the top; import it lazily (inside a
 command) so the rest of the project works without the ``rl`` extra.
@@ -567,8 +567,8 @@ def load_ppo(path: str | Path) -> PPO:
         raise FileNotFoundError(f"expected a trained PPO model file, got no file at "
                                 f"{model_path}")
     if not zipfile.is_zipfile(model_path):
-        raise ValueError(f"expected a stable-baselines3 model zip at {model_path}, got a file "
-                         f"that is not a zip archive ({model_path.stat().st_size} bytes)")
+        raise ValueError(f"expected a stable-baselines3 PPO model zip at {model_path}, got a "
+                         f"file that is not a zip archive ({model_path.stat().st_size} bytes)")
     try:
         return PPO.load(model_path, device="cpu")
     except Exception as error:  # a damaged zip fails in many ways
