@@ -156,7 +156,8 @@ def add_evaluate(subparsers: argparse._SubParsersAction) -> None:  # type: ignor
     parser = subparsers.add_parser(
         "evaluate", help="run policies on suites over seeds; summary table and JSON records")
     parser.add_argument("--policy", action="append", required=True,
-                        help="apf, astar, iapf, dwa, apf-rw or ppo:PATH (repeatable)")
+                        help="apf, astar, iapf, dwa, apf-rw, ppo:PATH, rppo:PATH or "
+                             "ppo-guided:PATH (repeatable)")
     parser.add_argument("--scenario", action="append", required=True,
                         help="env id, generator name, scenario JSON file or folder (repeatable)")
     parser.add_argument("--episodes", type=_COUNT, default=20,
@@ -214,7 +215,9 @@ def _render(args: argparse.Namespace) -> int:
 def add_render(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     parser = subparsers.add_parser(
         "render", help="one episode to a PNG, or a GIF / MP4 animation (by extension)")
-    parser.add_argument("--policy", required=True, help="apf, astar, iapf or ppo:PATH")
+    parser.add_argument("--policy", required=True,
+                        help="apf, astar, iapf, dwa, apf-rw, ppo:PATH, rppo:PATH or "
+                             "ppo-guided:PATH")
     parser.add_argument("--scenario", default="IAPF-Nav-v0",
                         help="env id, generator name or scenario JSON file")
     parser.add_argument("--seed", type=_SEED, default=0)
@@ -226,13 +229,19 @@ def add_render(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
 
 
 def _train(args: argparse.Namespace) -> int:
-    from agents.rl.config import PPOConfig, parse_env_mixture
+    from agents.rl.config import PPOConfig, parse_env_mixture, parse_settings
     from agents.rl.ppo import train_ppo
 
     mixture = parse_env_mixture(args.env or ["IAPF-Nav-v0"])
+    config = PPOConfig(guided=args.guided or args.residual, residual=args.residual,
+                       frame_stack=args.frame_stack,
+                       algo="recurrent_ppo" if args.recurrent else "ppo",
+                       curriculum=args.curriculum)
+    config = config.replace(**parse_settings(args.set or []))
     result = train_ppo(
         env_id=mixture[0][0] if len(mixture) == 1 else mixture, timesteps=args.timesteps,
-        config=PPOConfig(guided=args.guided), n_envs=args.n_envs, seed=args.seed,
+        config=config,
+        n_envs=args.n_envs, seed=args.seed,
         out=Path(args.out), vec_env="dummy" if args.dummy else args.vec,
         progress_bar=not args.no_progress_bar,
         tensorboard_log=None if args.tensorboard_log == "" else args.tensorboard_log,
@@ -252,6 +261,19 @@ def add_train(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[t
     parser.add_argument("--guided", action="store_true",
                         help="ppo-guided: the policy also sees IAPF's global layer's lookahead "
                              "point (needs --vec dummy or subproc)")
+    parser.add_argument("--residual", action="store_true",
+                        help="with --guided (implied): the action is a residual on the pursuit "
+                             "of the lookahead point")
+    parser.add_argument("--frame-stack", type=_COUNT, default=1, metavar="K",
+                        help="the policy sees the last K observations (default 1: none)")
+    parser.add_argument("--recurrent", action="store_true",
+                        help="sb3-contrib RecurrentPPO (LSTM) instead of PPO")
+    parser.add_argument("--curriculum", choices=["none", "learnability"], default="none",
+                        help="with a mixture: draw each episode's suite by p(1-p) of its recent "
+                             "success (default none)")
+    parser.add_argument("--set", action="append", default=None, metavar="KEY=VALUE",
+                        help="override a PPOConfig field (agents/rl/config.py), e.g. "
+                             "log_std_init=-1.0 or net_arch=[256,256]; repeatable")
     parser.add_argument("--timesteps", type=_COUNT, default=1_000_000,
                         help="env steps in total")
     parser.add_argument("--n-envs", type=_COUNT, default=8, help="parallel envs")

@@ -51,6 +51,7 @@ import functools
 import json
 import math
 import time
+import zipfile
 from collections import OrderedDict
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -66,6 +67,7 @@ from agents.evaluation.outputs import atomic_write_text, check_output_file
 from agents.evaluation.parallel import check_workers, parallel_map
 from agents.evaluation.reference import reference_length, reference_path
 from agents.evaluation.stats import Proportion, proportion
+from agents.rl.guided import GUIDE_MEMBER  # a constant: no torch
 from iapf_gym.scenario import Scenario
 
 __all__ = [
@@ -112,8 +114,10 @@ DEFAULT_ENV_ID = "IAPF-Nav-v0"
 
 
 # -- policies ---------------------------------------------------------------------------------
-def learned_policy(path: str | Path) -> Any:
-    """An :class:`agents.rl.ppo.PPOPolicy` for the model at ``path``, loaded once per process.
+def learned_policy(path: str | Path, recurrent: bool = False) -> Any:
+    """An :class:`agents.rl.ppo.PPOPolicy` for the model at ``path``, loaded once per process:
+    a PPO or recurrent PPO, with the frame stack its zip records (:mod:`agents.rl.memory`).
+    ``recurrent``: the ``rppo:`` spec, which insists on a recurrent model.
 
     The loaded model is cached (keyed by the file's path, size and modification time):
     ``predict`` does not change it, so every episode still starts from the same model.
@@ -124,10 +128,16 @@ def learned_policy(path: str | Path) -> Any:
     model_path = Path(path)
     if not model_path.is_file():
         raise FileNotFoundError(f"expected a trained model file, got no file at {model_path}")
+    from agents.rl.memory import read_policy_meta
     from agents.rl.ppo import PPOPolicy  # torch and stable-baselines3: only for ppo: specs
 
     stat = model_path.stat()
-    return PPOPolicy(_cached_model(str(model_path.resolve()), stat.st_size, stat.st_mtime_ns))
+    model = _cached_model(str(model_path.resolve()), stat.st_size, stat.st_mtime_ns)
+    meta = read_policy_meta(model_path)
+    if recurrent and not meta.recurrent:
+        raise ValueError(f"rppo:{model_path}: expected a recurrent PPO model, got a "
+                         f"{meta.algo} model (use ppo:PATH)")
+    return PPOPolicy(model, meta)
 
 
 def guided_policy(path: str | Path) -> Any:
@@ -154,6 +164,32 @@ def _cached_model(path: str, size: int, mtime_ns: int) -> Any:
     from agents.rl.ppo import load_ppo
 
     return load_ppo(path)
+
+
+def model_spec(path: str | Path) -> str:
+    """The policy spec of a saved model: ``ppo-guided:PATH`` for a zip with the guide record
+    (:data:`agents.rl.guided.GUIDE_MEMBER`), else ``ppo:PATH`` (the loader reads whether it is
+    recurrent or frame-stacked). Reads the zip's member list only (no torch).
+
+    :raises FileNotFoundError: no file at ``path``.
+    :raises ValueError: not a zip archive.
+    """
+    model_path = Path(path)
+    if not model_path.is_file():
+        raise FileNotFoundError(f"expected a trained model file, got no file at {model_path}")
+    if not zipfile.is_zipfile(model_path):
+        raise ValueError(f"expected a model zip at {model_path}, got a file that is not a zip "
+                         f"archive")
+    with zipfile.ZipFile(model_path) as archive:
+        guided = GUIDE_MEMBER in archive.namelist()
+    return f"{'ppo-guided' if guided else 'ppo'}:{model_path}"
+
+
+def shipped_models(folder: str | Path = "models") -> list[Path]:
+    """The model zips in ``folder`` (sorted by name), without the ``*_best.zip`` checkpoints
+    that training leaves beside them."""
+    return sorted(path for path in Path(folder).glob("*.zip")
+                  if not path.name.endswith("_best.zip"))
 
 
 def make_policy(spec: str) -> Any:
@@ -187,8 +223,10 @@ def make_policy(spec: str) -> Any:
         return guided_policy(spec[11:])
     if spec.startswith("ppo:") and len(spec) > 4:
         return learned_policy(spec[4:])
-    raise ValueError(f"expected a policy in {list(SCRIPTED_POLICIES)} or ppo:PATH or "
-                     f"ppo-guided:PATH, got {spec!r}")
+    if spec.startswith("rppo:") and len(spec) > 5:
+        return learned_policy(spec[5:], recurrent=True)
+    raise ValueError(f"expected a policy in {list(SCRIPTED_POLICIES)} or ppo:PATH, "
+                     f"rppo:PATH or ppo-guided:PATH, got {spec!r}")
 
 
 def check_policy_spec(spec: str) -> None:
@@ -208,8 +246,11 @@ def check_policy_spec(spec: str) -> None:
     if spec.startswith("ppo:") and len(spec) > 4:
         learned_policy(spec[4:])
         return
-    raise ValueError(f"expected a policy in {list(SCRIPTED_POLICIES)} or ppo:PATH or "
-                     f"ppo-guided:PATH, got {spec!r}")
+    if spec.startswith("rppo:") and len(spec) > 5:
+        learned_policy(spec[5:], recurrent=True)
+        return
+    raise ValueError(f"expected a policy in {list(SCRIPTED_POLICIES)} or ppo:PATH, "
+                     f"rppo:PATH or ppo-guided:PATH, got {spec!r}")
 
 
 def check_seed(seed: int, what: str = "seed") -> int:

@@ -22,6 +22,7 @@ stay disjoint; :func:`training_seed` checks it.
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
@@ -113,6 +114,19 @@ class PPOConfig:
         layer's lookahead point, distance to the path, no-path flag and path length left; the
         layer's parameters are stored in the model zip. Needs single envs (``vec_env`` dummy
         or subproc), one layer per env.
+    :param residual: with ``guided``: the action is a residual added to the pursuit of the
+        lookahead point (:func:`agents.rl.guided.residual_action`), so the untrained policy
+        already follows the global path and PPO learns the local deviations.
+    :param frame_stack: the policy sees the last ``frame_stack`` observations
+        (``VecFrameStack``; 1: none). Recorded in the zip (:mod:`agents.rl.memory`).
+    :param algo: ``"ppo"`` or ``"recurrent_ppo"`` (sb3-contrib ``RecurrentPPO``, an LSTM of
+        ``lstm_hidden_size`` units in the actor and in the critic, after the ``net_arch``
+        features).
+    :param lstm_hidden_size: the recurrent policy's LSTM width.
+    :param curriculum: ``"none"`` (each worker keeps its suite) or ``"learnability"``: every
+        worker draws the suite of each episode with weight ``p (1 - p)`` (plus a floor), ``p``
+        the suite's recent training success (:class:`agents.rl.curriculum.Curriculum`; a
+        mixture only).
     """
 
     n_steps: int = 512
@@ -141,6 +155,11 @@ class PPOConfig:
     robot_radius: float = 0.2
     lidar_scale: float = 5.0
     guided: bool = False
+    residual: bool = False
+    frame_stack: int = 1
+    algo: str = "ppo"
+    lstm_hidden_size: int = 128
+    curriculum: str = "none"
 
     def __post_init__(self) -> None:
         positive_ints = ("n_steps", "batch_size", "n_epochs", "torch_threads", "n_envs",
@@ -181,8 +200,25 @@ class PPOConfig:
             raise ValueError(f"activation: expected 'tanh' or 'relu', got {self.activation!r}")
         if len(self.world_size) != 2 or min(self.world_size) <= 0:
             raise ValueError(f"world_size: expected two positive sizes, got {self.world_size!r}")
-        if not isinstance(self.guided, bool):
-            raise ValueError(f"guided: expected a bool, got {self.guided!r}")
+        for name in ("guided", "residual"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}: expected a bool, got {getattr(self, name)!r}")
+        if self.residual and not self.guided:
+            raise ValueError("residual: expected guided=True (the residual is added to the "
+                             "global layer's pursuit), got guided=False")
+        if (not isinstance(self.frame_stack, int) or isinstance(self.frame_stack, bool)
+                or not 1 <= self.frame_stack <= 64):
+            raise ValueError(f"frame_stack: expected an integer in [1, 64], got "
+                             f"{self.frame_stack!r}")
+        if self.algo not in ("ppo", "recurrent_ppo"):
+            raise ValueError(f"algo: expected 'ppo' or 'recurrent_ppo', got {self.algo!r}")
+        if (not isinstance(self.lstm_hidden_size, int) or isinstance(self.lstm_hidden_size, bool)
+                or self.lstm_hidden_size < 1):
+            raise ValueError(f"lstm_hidden_size: expected a positive integer, got "
+                             f"{self.lstm_hidden_size!r}")
+        if self.curriculum not in ("none", "learnability"):
+            raise ValueError(f"curriculum: expected 'none' or 'learnability', got "
+                             f"{self.curriculum!r}")
         if self.n_envs > TRAIN_SEED_STRIDE:
             raise ValueError(f"n_envs: expected at most {TRAIN_SEED_STRIDE}, got {self.n_envs}")
 
@@ -199,6 +235,29 @@ class PPOConfig:
         """A JSON-friendly form (tuples become lists)."""
         return {key: list(value) if isinstance(value, tuple) else value
                 for key, value in asdict(self).items()}
+
+
+def parse_settings(values: Sequence[str]) -> dict[str, Any]:
+    """``--set KEY=VALUE`` items to ``{key: value}``; each value is read as JSON (numbers,
+    ``true``, lists) and otherwise kept as text. Keys are checked by
+    :meth:`PPOConfig.replace`; lists become tuples.
+
+    :raises ValueError: an item without ``=``, or a key given twice.
+    """
+    settings: dict[str, Any] = {}
+    for item in values:
+        key, sep, text = str(item).partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"--set: expected KEY=VALUE, got {item!r}")
+        if key in settings:
+            raise ValueError(f"--set: expected each key once, got {key!r} twice")
+        try:
+            value: Any = json.loads(text)
+        except json.JSONDecodeError:
+            value = text
+        settings[key] = tuple(value) if isinstance(value, list) else value
+    return settings
 
 
 # -- a mixture of suites ----------------------------------------------------------------------

@@ -17,12 +17,21 @@ Guide entries (layout version :data:`GUIDE_LAYOUT_VERSION`), appended after the 
 4     the path length left ``r`` [m] as ``r / (r + REMAINING_SCALE)``; 1 without a path
 ====  ==========================================================================================
 
+**Residual action** (``residual=True``, recorded in the zip): the env receives
+``clip(base + action, -1, 1)``, where ``base`` is the pursuit of the lookahead point, entries
+0 and 1 with their norm capped at 1 (full speed towards the point, slowing as it nears the goal;
+0 without a path), and ``action`` the policy's output. The policy's initial output is about 0,
+so training starts from a policy that already follows the global path, and the network learns
+what the paper's repulsive field does by hand: the deviation from the path near obstacles
+(residual policy learning: Silver et al. 2018, "Residual Policy Learning"; Johannink et al.
+2019). The output spans [-1, 1]^2, so the residual can override the pursuit entirely.
+
 :class:`GuidedObservation` wraps a single env for training; :class:`GuidedPPOPolicy` is the
 harness's ``ppo-guided:PATH``: the model and a layer built from the parameters stored in the
 model's zip (member :data:`GUIDE_MEMBER`, which stable-baselines3's loader ignores), so the
 evaluation always meets the layer the model was trained with, on the unmodified env.
 
-Imports torch and stable-baselines3 (through :mod:`agents.rl.ppo`) at the top; import lazily.
+Imports neither torch nor stable-baselines3 at the top (the loaders import them when called).
 """
 
 from __future__ import annotations
@@ -47,12 +56,16 @@ __all__ = [
     "GUIDE_MEMBER",
     "GUIDE_SIZE",
     "Guide",
+    "GuideMeta",
     "GuidedObservation",
     "GuidedPPOPolicy",
     "guide_space",
     "params_from_dict",
     "params_to_dict",
+    "pursuit_action",
+    "read_guide",
     "read_guide_meta",
+    "residual_action",
     "write_guide_meta",
 ]
 
@@ -91,9 +104,18 @@ def params_from_dict(data: Mapping[str, Any]) -> GlobalLayerParams:
     return GlobalLayerParams(**values)
 
 
-def write_guide_meta(path: str | Path, params: GlobalLayerParams) -> None:
-    """Append :data:`GUIDE_MEMBER` (layout version and the layer's parameters) to the model zip
-    at ``path``.
+@dataclasses.dataclass(frozen=True)
+class GuideMeta:
+    """What a ``ppo-guided`` zip records: the layer's parameters and the action form."""
+
+    params: GlobalLayerParams
+    residual: bool = False
+
+
+def write_guide_meta(path: str | Path, params: GlobalLayerParams, residual: bool = False
+                     ) -> None:
+    """Append :data:`GUIDE_MEMBER` (layout version, the layer's parameters and whether the
+    action is a residual on the pursuit) to the model zip at ``path``.
 
     :raises ValueError: the zip has the member already.
     """
@@ -103,11 +125,13 @@ def write_guide_meta(path: str | Path, params: GlobalLayerParams) -> None:
                              f"that has it already")
         archive.writestr(GUIDE_MEMBER, json.dumps({
             "layout_version": GUIDE_LAYOUT_VERSION, "guide_size": GUIDE_SIZE,
-            "global_layer_params": params_to_dict(params)}, indent=2))
+            "residual": bool(residual), "global_layer_params": params_to_dict(params)},
+            indent=2))
 
 
-def read_guide_meta(path: str | Path) -> GlobalLayerParams:
-    """The global layer's parameters stored in a ``ppo-guided`` model zip.
+def read_guide(path: str | Path) -> GuideMeta:
+    """The :class:`GuideMeta` stored in a ``ppo-guided`` model zip (``residual`` False when
+    the zip predates it).
 
     :raises FileNotFoundError: no file at ``path``.
     :raises ValueError: not a zip, no :data:`GUIDE_MEMBER` (a plain PPO model), or another
@@ -130,7 +154,31 @@ def read_guide_meta(path: str | Path) -> GlobalLayerParams:
         raise ValueError(f"{model_path}: expected guide layout version {GUIDE_LAYOUT_VERSION} "
                          f"with {GUIDE_SIZE} entries, got version {version!r} with "
                          f"{meta.get('guide_size')!r}")
-    return params_from_dict(meta["global_layer_params"])
+    residual = meta.get("residual", False)
+    if not isinstance(residual, bool):
+        raise ValueError(f"{model_path}: {GUIDE_MEMBER}: expected 'residual' true or false, got "
+                         f"{residual!r}")
+    return GuideMeta(params_from_dict(meta["global_layer_params"]), residual)
+
+
+def read_guide_meta(path: str | Path) -> GlobalLayerParams:
+    """The global layer's parameters stored in a ``ppo-guided`` model zip (see
+    :func:`read_guide`)."""
+    return read_guide(path).params
+
+
+def pursuit_action(features: np.ndarray) -> np.ndarray:
+    """The base action of a residual policy: guide entries 0 and 1 (the lookahead point over
+    the lookahead distance) with the norm capped at 1; zeros without a path."""
+    offset = np.asarray(features[:2], dtype=np.float64)
+    norm = float(np.hypot(offset[0], offset[1]))
+    return (offset / norm if norm > 1.0 else offset).astype(np.float32)
+
+
+def residual_action(features: np.ndarray, action: np.ndarray) -> np.ndarray:
+    """``clip(pursuit_action(features) + action, -1, 1)``."""
+    return np.clip(pursuit_action(features) + np.asarray(action, dtype=np.float32).reshape(2),
+                   -1.0, 1.0).astype(np.float32)
 
 
 # -- the guide entries ------------------------------------------------------------------------
@@ -212,12 +260,17 @@ class GuidedObservation(gym.Wrapper):  # type: ignore[type-arg]
 
     :param env: an IAPF-Nav env.
     :param params: the global layer's parameters.
+    :param residual: the action is a residual on the pursuit of the lookahead point
+        (:func:`residual_action` of the latest guide entries) rather than the velocity itself.
     """
 
-    def __init__(self, env: gym.Env, params: GlobalLayerParams | None = None) -> None:
+    def __init__(self, env: gym.Env, params: GlobalLayerParams | None = None,
+                 residual: bool = False) -> None:
         super().__init__(env)
         self.guide = Guide(params)
+        self.residual = bool(residual)
         self.observation_space = guide_space(env.observation_space)
+        self._features = np.zeros(GUIDE_SIZE, dtype=np.float32)
 
     def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
         observation, info = self.env.reset(**kwargs)
@@ -225,12 +278,17 @@ class GuidedObservation(gym.Wrapper):  # type: ignore[type-arg]
         return self._augment(observation), info
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self.residual:
+            command = np.asarray(action, dtype=np.float32)
+            if command.shape not in ((2,), (1, 2)) or not np.all(np.isfinite(command)):
+                raise ValueError(f"action: expected 2 finite numbers, got {action!r}")
+            action = residual_action(self._features, command)
         observation, reward, terminated, truncated, info = self.env.step(action)
         return self._augment(observation), float(reward), terminated, truncated, info
 
     def _augment(self, observation: np.ndarray) -> np.ndarray:
-        return np.concatenate([np.asarray(observation, dtype=np.float32),
-                               self.guide.features(observation)])
+        self._features = self.guide.features(observation)
+        return np.concatenate([np.asarray(observation, dtype=np.float32), self._features])
 
 
 # -- the policy for the harness ---------------------------------------------------------------
@@ -238,19 +296,27 @@ class GuidedPPOPolicy:
     """A ``ppo-guided`` model and its global layer behind the policy interface of
     :mod:`agents.planners.policy`, acting on the unmodified env's observation.
 
+    The model's memory (frame stack, recurrent state; :mod:`agents.rl.memory`) and the layer
+    start afresh at every :meth:`reset`.
+
     :param path: the model zip (with :data:`GUIDE_MEMBER`).
     :param model: an already loaded model of that file (the harness caches it), or ``None``
         to load it here.
     """
 
     def __init__(self, path: str | Path, model: Any = None) -> None:
-        params = read_guide_meta(path)
+        from agents.rl.memory import read_policy_meta
+
+        guide = read_guide(path)
+        self.meta = read_policy_meta(path)
         if model is None:
             from agents.rl.ppo import load_ppo
 
             model = load_ppo(path)
         self.model = model
-        self.guide = Guide(params)
+        self.residual = guide.residual
+        self.guide = Guide(guide.params)
+        self._runner: Any = None
 
     @property
     def layer(self) -> GlobalLayer:
@@ -273,8 +339,9 @@ class GuidedPPOPolicy:
         return self.guide.layer.replans
 
     def reset(self, info: Mapping[str, Any]) -> None:
-        """Episode start: the layer plans from the reset ``info``."""
+        """Episode start: the layer plans from the reset ``info``; the memory is cleared."""
         self.guide.reset(info)
+        self._runner = None
 
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
@@ -282,13 +349,22 @@ class GuidedPPOPolicy:
 
         :raises RuntimeError: if :meth:`reset` was never called.
         """
+        from agents.rl.memory import ModelRunner
+
         obs = np.asarray(observation, dtype=np.float32)
         batched = obs.ndim == 2
         if batched and obs.shape[0] != 1:
             raise ValueError(f"observation: expected one observation, shape (n,) or (1, n), got "
                              f"{obs.shape}")
         flat = obs.reshape(-1)
-        augmented = np.concatenate([flat, self.guide.features(flat)])
-        action, state = self.model.predict(augmented, state, episode_start, deterministic)
-        action = np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0)
-        return (action.reshape(1, -1) if batched else action.reshape(-1)), state
+        features = self.guide.features(flat)
+        augmented = np.concatenate([flat, features])
+        if self._runner is None:
+            self._runner = ModelRunner(self.model, self.meta, augmented.size)
+            self._runner.start(0, augmented)
+        else:
+            self._runner.observe(0, augmented)
+        action = np.clip(self._runner.act(deterministic)[0], -1.0, 1.0)
+        if self.residual:
+            action = residual_action(features, action)
+        return (action.reshape(1, -1) if batched else action.reshape(-1)), None

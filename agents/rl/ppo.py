@@ -20,6 +20,7 @@ command) so the rest of the project works without the ``rl`` extra.
 
 from __future__ import annotations
 
+import functools
 import importlib
 import importlib.util
 import json
@@ -42,6 +43,7 @@ from stable_baselines3.common.vec_env import (
     DummyVecEnv,
     SubprocVecEnv,
     VecEnv,
+    VecFrameStack,
     VecMonitor,
     VecNormalize,
 )
@@ -55,7 +57,9 @@ from agents.rl.config import (
     mixture_label,
     training_seed,
 )
+from agents.rl.curriculum import Curriculum, SuiteSampler
 from agents.rl.guided import GuidedObservation, write_guide_meta
+from agents.rl.memory import ModelRunner, PolicyMeta, read_policy_meta, write_policy_meta
 from agents.rl.vec import (
     NativeVecEnv,
     VecProximityPenalty,
@@ -105,21 +109,31 @@ class GoalFeatures(BaseFeaturesExtractor):
     that the raw offset (0.3 m is 0.012) hardly shows. No parameters: it is saved with the
     model and costs a few tensor operations.
 
-    :param observation_space: the env's ``Box`` of shape ``(4 + n_beams,)``.
+    :param observation_space: the env's ``Box`` of shape ``(4 + n_beams,)``, or ``k`` of them
+        stacked (``frame_size``).
     :param world_size: [m] width and height the offset was divided by.
+    :param frame_size: entries of one frame when ``k`` observations are stacked oldest first
+        (:mod:`agents.rl.memory`): the goal offset is read from the newest frame. ``None``: one
+        frame (the models saved before frame stacking).
     """
 
     def __init__(self, observation_space: gym.spaces.Box,
-                 world_size: Sequence[float] = (25.0, 20.0)) -> None:
+                 world_size: Sequence[float] = (25.0, 20.0),
+                 frame_size: int | None = None) -> None:
         shape = observation_space.shape
         if shape is None or len(shape) != 1 or shape[0] < 4:
             raise ValueError(f"observation_space: expected a 1-D Box with at least 4 entries "
                              f"(goal offset, velocity, ...), got shape {shape}")
+        size = int(shape[0]) if frame_size is None else frame_size
+        if not isinstance(size, int) or not 4 <= size <= shape[0] or shape[0] % size:
+            raise ValueError(f"frame_size: expected a divisor of {shape[0]} of at least 4, got "
+                             f"{frame_size!r}")
         super().__init__(observation_space, features_dim=int(shape[0]) + 3)
+        self.start = int(shape[0]) - size  # the newest frame's first entry
         self.register_buffer("scale", torch.as_tensor(tuple(world_size), dtype=torch.float32))
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
-        offset = observations[:, :2] * self.scale
+        offset = observations[:, self.start:self.start + 2] * self.scale
         distance = torch.linalg.vector_norm(offset, dim=1, keepdim=True)
         direction = offset / distance.clamp_min(1e-6)
         return torch.cat((observations, direction, distance / (1.0 + distance)), dim=1)
@@ -167,7 +181,7 @@ def _env_factory(env_id: str, config: PPOConfig | None = None,
             env = ProximityPenalty(env, config.proximity_weight, config.proximity_margin,
                                    config.robot_radius, config.lidar_scale)
         if config.guided:
-            env = GuidedObservation(env, guide_params)
+            env = GuidedObservation(env, guide_params, config.residual)
         return env
 
     return make
@@ -204,6 +218,17 @@ def make_vec_env(env_id: EnvSpec, n_envs: int, seed: int, vec_env: str = "native
     venv: VecEnv
     if vec_env == "native":
         venv = _native_vec_env(mixture[0][0], n_envs, config)
+    elif config is not None and config.curriculum == "learnability":
+        if len(mixture) < 2:
+            raise ValueError("curriculum: expected a mixture of at least two env ids for "
+                             "'learnability', got one")
+        curriculum = Curriculum([name for name, _ in mixture],
+                                [weight for _, weight in mixture])
+        suite_factories = [_env_factory(name, config, guide_params) for name, _ in mixture]
+        factories = [functools.partial(SuiteSampler, curriculum, suite_factories)
+                     for _ in range(n_envs)]
+        venv = (SubprocVecEnv(factories) if vec_env == "subproc"
+                else DummyVecEnv(factories))  # type: ignore[arg-type]
     else:
         factories = [_env_factory(name, config, guide_params)
                      for name in allocate_envs(mixture, n_envs)]
@@ -230,8 +255,9 @@ def _native_vec_env(env_id: str, n_envs: int, config: PPOConfig | None) -> VecEn
 
 
 def build_model(env: VecEnv, config: PPOConfig, seed: int,
-                tensorboard_log: str | None = None, verbose: int = 0) -> PPO:
-    """A fresh PPO on ``env`` with ``config``; the env's training seeds are kept."""
+                tensorboard_log: str | None = None, verbose: int = 0) -> Any:
+    """A fresh PPO (or sb3-contrib ``RecurrentPPO``, ``config.algo``) on ``env`` with
+    ``config``; the env's training seeds are kept."""
     torch.set_num_threads(config.torch_threads)
     activation = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[config.activation]
     policy_kwargs: dict[str, Any] = {
@@ -242,10 +268,20 @@ def build_model(env: VecEnv, config: PPOConfig, seed: int,
     if config.goal_features:
         policy_kwargs["features_extractor_class"] = GoalFeatures
         policy_kwargs["features_extractor_kwargs"] = {"world_size": list(config.world_size)}
+        if config.frame_stack > 1:  # the goal features of the newest frame
+            policy_kwargs["features_extractor_kwargs"]["frame_size"] = int(
+                env.observation_space.shape[0]) // config.frame_stack
     # PPO(seed=...) re-seeds the env with seed + i, which would put the workers on the test
     # seeds; remember the training seeds and put them back
     seeds = list(getattr(_base_venv(env), "_seeds", []))
-    model = PPO("MlpPolicy", env, n_steps=config.n_steps, batch_size=config.batch_size,
+    algo: Any = PPO
+    policy = "MlpPolicy"
+    if config.algo == "recurrent_ppo":
+        from sb3_contrib import RecurrentPPO  # the rl extra
+
+        algo, policy = RecurrentPPO, "MlpLstmPolicy"
+        policy_kwargs["lstm_hidden_size"] = config.lstm_hidden_size
+    model = algo(policy, env, n_steps=config.n_steps, batch_size=config.batch_size,
                 n_epochs=config.n_epochs, learning_rate=config.learning_rate,
                 gamma=config.gamma, gae_lambda=config.gae_lambda, clip_range=config.clip_range,
                 ent_coef=config.ent_coef, vf_coef=config.vf_coef,
@@ -275,32 +311,41 @@ class EpisodeOutcome:
 
 
 def evaluate_model(model: Any, env_id: str, seeds: Sequence[int], n_parallel: int = 8,
-                   guide_params: GlobalLayerParams | None = None) -> list[EpisodeOutcome]:
+                   guide_params: GlobalLayerParams | None = None, residual: bool = False,
+                   meta: PolicyMeta | None = None) -> list[EpisodeOutcome]:
     """Run ``model.predict(..., deterministic=True)`` for one episode per seed.
 
     Each episode is ``gym.make(env_id)`` reset with its seed, the loop of
     :mod:`agents.evaluation.harness`; ``n_parallel`` episodes advance together so that one batched
-    forward pass serves them all (only the batching differs from the harness).
+    forward pass serves them all (only the batching differs from the harness). The model's
+    memory (:class:`agents.rl.memory.ModelRunner`) is cleared at each episode's start.
 
     :param guide_params: a guided model: the envs get the guide entries of this layer
         (:class:`agents.rl.guided.GuidedObservation`; reward and outcome unchanged).
+    :param residual: a guided model whose action is a residual on the pursuit.
+    :param meta: frame stack and algorithm; by default a ``RecurrentPPO`` model is recurrent
+        and nothing is stacked.
     :returns: one outcome per seed, in the order of ``seeds``.
     """
     if not seeds:
         raise ValueError("seeds: expected at least one seed, got none")
+    if meta is None:
+        meta = PolicyMeta(algo="recurrent_ppo" if _is_recurrent(model) else "ppo")
     queue = deque(int(seed) for seed in seeds)
     slots = min(max(1, n_parallel), len(queue))
     envs: list[gym.Env] = [gym.make(env_id) for _ in range(slots)]
     if guide_params is not None:
-        envs = [GuidedObservation(env, guide_params) for env in envs]
-    observations: list[np.ndarray | None] = [None] * slots
+        envs = [GuidedObservation(env, guide_params, residual) for env in envs]
+    size = int(envs[0].observation_space.shape[0])
+    runner = ModelRunner(model, meta, size, slots)
     running: list[list[Any] | None] = [None] * slots  # [seed, return, steps]
     outcomes: dict[int, EpisodeOutcome] = {}
 
     def start(slot: int) -> None:
         if queue:
             seed = queue.popleft()
-            observations[slot], _ = envs[slot].reset(seed=seed)
+            observation, _ = envs[slot].reset(seed=seed)
+            runner.start(slot, observation)
             running[slot] = [seed, 0.0, 0]
         else:
             running[slot] = None
@@ -309,24 +354,30 @@ def evaluate_model(model: Any, env_id: str, seeds: Sequence[int], n_parallel: in
         for slot in range(slots):
             start(slot)
         while any(entry is not None for entry in running):
-            active = [slot for slot in range(slots) if running[slot] is not None]
-            batch = np.stack([observations[slot] for slot in active])
-            actions, _ = model.predict(batch, deterministic=True)
-            for slot, action in zip(active, actions, strict=True):
-                observation, reward, terminated, truncated, info = envs[slot].step(action)
+            actions = runner.act(deterministic=True)
+            for slot in range(slots):
                 entry = running[slot]
+                if entry is None:
+                    continue
+                observation, reward, terminated, truncated, info = envs[slot].step(
+                    np.clip(actions[slot], -1.0, 1.0))
                 entry[1] += float(reward)
                 entry[2] += 1
-                observations[slot] = observation
                 if terminated or truncated:
                     outcomes[entry[0]] = EpisodeOutcome(
                         entry[0], bool(info["is_success"]), bool(info["collision"]),
                         entry[1], entry[2])
                     start(slot)
+                else:
+                    runner.observe(slot, observation)
     finally:
         for env in envs:
             env.close()
     return [outcomes[int(seed)] for seed in seeds]
+
+
+def _is_recurrent(model: Any) -> bool:
+    return type(model).__name__ == "RecurrentPPO"
 
 
 def rates(outcomes: Sequence[EpisodeOutcome]) -> dict[str, float]:
@@ -366,6 +417,28 @@ class SuccessRateCallback(BaseCallback):
             self.logger.record("rollout/collision_rate", float(np.mean(self.collisions)))
 
 
+class CurriculumLog(BaseCallback):
+    """With ``--curriculum learnability``: logs ``curriculum/p_<suite>`` (the draw
+    probabilities) at each rollout's end and keeps them (``history``: timesteps, then one
+    probability per suite) for the training record."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.history: list[tuple[int, list[float]]] = []
+        self.suites: tuple[str, ...] = ()
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        curriculum = self.training_env.get_attr("curriculum", [0])[0]
+        self.suites = curriculum.suites
+        probabilities = [float(p) for p in curriculum.probabilities()]
+        for suite, probability in zip(self.suites, probabilities, strict=True):
+            self.logger.record(f"curriculum/p_{suite}", probability)
+        self.history.append((int(self.num_timesteps), probabilities))
+
+
 class HeldOutEval(BaseCallback):
     """Every ``eval_freq`` env steps (and at the end), evaluate the deterministic policy on
     fixed held-out seeds (:func:`agents.rl.config.eval_seeds`), log ``eval/*``, keep the
@@ -377,10 +450,13 @@ class HeldOutEval(BaseCallback):
 
     def __init__(self, env_id: str | Sequence[str], seeds: Sequence[int], eval_freq: int,
                  best_path: Path | None = None,
-                 guide_params: GlobalLayerParams | None = None) -> None:
+                 guide_params: GlobalLayerParams | None = None, residual: bool = False,
+                 meta: PolicyMeta | None = None) -> None:
         super().__init__()
         self.env_ids = (env_id,) if isinstance(env_id, str) else tuple(env_id)
         self.guide_params = guide_params
+        self.residual = residual
+        self.meta = meta
         self.seeds = tuple(seeds)
         self.eval_freq = eval_freq
         self.best_path = best_path
@@ -401,7 +477,8 @@ class HeldOutEval(BaseCallback):
     def run_eval(self) -> dict[str, float]:
         start = time.perf_counter()
         outcomes = [outcome for env_id in self.env_ids for outcome in evaluate_model(
-            self.model, env_id, self.seeds, guide_params=self.guide_params)]
+            self.model, env_id, self.seeds, guide_params=self.guide_params,
+            residual=self.residual, meta=self.meta)]
         summary = rates(outcomes)
         summary = {"timesteps": int(self.num_timesteps), **summary,
                    "eval_wall_s": time.perf_counter() - start}
@@ -528,14 +605,21 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000, n_env
     if not config.guided:
         guide_params = None
     venv: VecEnv = make_vec_env(mixture, n_envs, seed, vec_env, config, guide_params)
+    if config.frame_stack > 1:
+        venv = VecFrameStack(venv, n_stack=config.frame_stack)
+    meta = PolicyMeta(algo=config.algo, frame_stack=config.frame_stack)
     if config.normalize_reward:
         venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=config.gamma)
     callbacks: list[BaseCallback] = [SuccessRateCallback()]
+    curriculum_log = CurriculumLog() if config.curriculum == "learnability" else None
+    if curriculum_log is not None:
+        callbacks.append(curriculum_log)
     evaluation = None
     if evaluate:
         per_suite = -(-config.eval_episodes // len(mixture))
         evaluation = HeldOutEval([name for name, _ in mixture], eval_seeds(per_suite),
-                                 config.eval_freq, best_path, guide_params)
+                                 config.eval_freq, best_path, guide_params, config.residual,
+                                 meta)
         callbacks.append(evaluation)
     limit = WallClockLimit(max_wall_s) if max_wall_s is not None else None
     if limit is not None:
@@ -548,10 +632,11 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000, n_env
         model.save(out_path)
     finally:
         venv.close()
-    if guide_params is not None:
-        for saved in (out_path, best_path):
-            if saved is not None and saved.is_file():
-                write_guide_meta(saved, guide_params)
+    for saved in (out_path, best_path):
+        if saved is not None and saved.is_file():
+            write_policy_meta(saved, meta)
+            if guide_params is not None:
+                write_guide_meta(saved, guide_params, config.residual)
     result = TrainResult(
         path=out_path, best_path=best_path, env_id=label, seed=seed, n_envs=n_envs,
         vec_env=vec_env, timesteps_requested=timesteps, timesteps=int(model.num_timesteps),
@@ -561,17 +646,41 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000, n_env
         eval_suites=len(mixture),
         command=command or (f"iapf-nav train --algo ppo --env {label} --timesteps {timesteps}"
                             f" --n-envs {n_envs} --seed {seed} --out {out_path}"
-                            + f" --vec {vec_env}" + (" --guided" if config.guided else "")))
+                            + f" --vec {vec_env}" + (" --guided" if config.guided else "")
+                            + (" --residual" if config.residual else "")
+                            + (f" --frame-stack {config.frame_stack}"
+                               if config.frame_stack > 1 else "")
+                            + (" --recurrent" if config.algo == "recurrent_ppo" else "")
+                            + (f" --curriculum {config.curriculum}"
+                               if config.curriculum != "none" else "")))
     if write_record:
         extra = ""
+        if curriculum_log is not None and curriculum_log.history:
+            extra = _curriculum_table(curriculum_log) + "\n\n"
         if guide_params is not None:
             from agents.rl.guided import GUIDE_LAYOUT_VERSION, params_to_dict
 
-            extra = (f"Guided (`ppo-guided`, observation layout version {GUIDE_LAYOUT_VERSION})"
+            extra += (f"Guided (`ppo-guided`, observation layout version {GUIDE_LAYOUT_VERSION})"
                      f"; global layer parameters (also stored in the zip): "
                      f"`{json.dumps(params_to_dict(guide_params))}`")
         write_training_record(result, out_path.with_suffix(".md"), extra)
     return result
+
+
+def _curriculum_table(log: CurriculumLog, rows: int = 12) -> str:
+    """The curriculum's draw probabilities at about ``rows`` evenly spaced rollouts."""
+    history = log.history
+    picks = sorted({round(i * (len(history) - 1) / max(rows - 1, 1)) for i in range(rows)})
+    names = [suite.removeprefix("IAPF-Nav-").removesuffix("-v0").lower()
+             for suite in log.suites]
+    names = ["paper" if name == "v0" else name for name in names]
+    lines = ["## Curriculum (learnability): draw probability per suite", "",
+             "| timesteps | " + " | ".join(names) + " |",
+             "|---:|" + "---:|" * len(names)]
+    for index in picks:
+        steps, probabilities = history[index]
+        lines.append(f"| {steps:,} | " + " | ".join(f"{p:.2f}" for p in probabilities) + " |")
+    return "\n".join(lines)
 
 
 def _progress_bar_available() -> bool:
@@ -665,8 +774,9 @@ def _plot_curve(curve: Sequence[Mapping[str, float]], path: Path) -> bool:
 
 
 # -- loading and the policy wrapper ---------------------------------------------------------
-def load_ppo(path: str | Path) -> PPO:
-    """Load a PPO model saved by :func:`train_ppo` (on the CPU).
+def load_ppo(path: str | Path) -> Any:
+    """Load a model saved by :func:`train_ppo` (on the CPU): a ``PPO``, or an sb3-contrib
+    ``RecurrentPPO`` where the zip's :mod:`agents.rl.memory` record says so.
 
     :raises FileNotFoundError: no file at ``path``.
     :raises ValueError: the file is not a loadable stable-baselines3 PPO zip.
@@ -678,27 +788,46 @@ def load_ppo(path: str | Path) -> PPO:
     if not zipfile.is_zipfile(model_path):
         raise ValueError(f"expected a stable-baselines3 PPO model zip at {model_path}, got a "
                          f"file that is not a zip archive ({model_path.stat().st_size} bytes)")
+    meta = read_policy_meta(model_path)
+    algo: Any = PPO
+    if meta.recurrent:
+        from sb3_contrib import RecurrentPPO  # the rl extra
+
+        algo = RecurrentPPO
     try:
-        return PPO.load(model_path, device="cpu")
+        return algo.load(model_path, device="cpu")
     except Exception as error:  # a damaged zip fails in many ways
         raise ValueError(f"expected a stable-baselines3 PPO model at {model_path}, got one "
                          f"that does not load ({type(error).__name__}: {error})") from None
 
 
 class PPOPolicy:
-    """A PPO model behind the project's policy interface (:mod:`agents.planners.policy`).
+    """A PPO (or recurrent PPO) model behind the project's policy interface
+    (:mod:`agents.planners.policy`). Its memory (frame stack, recurrent state;
+    :mod:`agents.rl.memory`) is carried across the steps of an episode and cleared by
+    :meth:`reset`.
 
-    :param model: a model path (loaded with :func:`load_ppo`) or a loaded ``PPO``.
+    :param model: a model path (loaded with :func:`load_ppo`, its record read) or a loaded
+        model.
+    :param meta: how the model runs; read from the zip for a path, else by default a
+        ``RecurrentPPO`` is recurrent and nothing is stacked.
     """
 
-    def __init__(self, model: str | Path | PPO) -> None:
-        self.model = model if isinstance(model, PPO) else load_ppo(model)
+    def __init__(self, model: str | Path | Any, meta: PolicyMeta | None = None) -> None:
+        if isinstance(model, (str, Path)):
+            loaded = load_ppo(model)  # raises for a missing or broken file
+            meta = meta or read_policy_meta(model)
+            model = loaded
+        self.model = model
+        self.meta = meta or PolicyMeta(algo="recurrent_ppo" if _is_recurrent(model) else "ppo")
         self._reset_called = False
+        self._runner: ModelRunner | None = None
 
     def reset(self, info: Mapping[str, Any]) -> None:
-        """Episode start. Nothing to remember (the policy acts on the observation alone), but
-        the interface's order holds: ``predict`` before the first ``reset`` raises."""
+        """Episode start: the memory is cleared (``predict`` before the first ``reset``
+        raises, as for every policy)."""
         self._reset_called = True
+        self._runner = None
 
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
@@ -709,13 +838,25 @@ class PPOPolicy:
         """
         if not self._reset_called:
             raise RuntimeError("predict: expected reset(info) after env.reset, got no episode")
-        action, state = self.model.predict(observation, state, episode_start, deterministic)
-        return np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0), state
+        obs = np.asarray(observation, dtype=np.float32)
+        batched = obs.ndim == 2
+        if batched and obs.shape[0] != 1:
+            raise ValueError(f"observation: expected one observation, shape (n,) or (1, n), got "
+                             f"{obs.shape}")
+        flat = obs.reshape(-1)
+        if self._runner is None:
+            self._runner = ModelRunner(self.model, self.meta, flat.size)
+            self._runner.start(0, flat)
+        else:
+            self._runner.observe(0, flat)
+        action = np.clip(self._runner.act(deterministic)[0], -1.0, 1.0)
+        return (action.reshape(1, -1) if batched else action.reshape(-1)), None
 
 
 def success_summary(path: str | Path, env_id: str, seeds: Sequence[int]) -> dict[str, Any]:
-    """Load ``path`` and evaluate it on ``seeds``: :func:`rates` plus the seeds."""
-    outcomes = evaluate_model(load_ppo(path), env_id, seeds)
+    """Load ``path`` and evaluate it on ``seeds`` (with the frame stack its zip records):
+    :func:`rates` plus the seeds."""
+    outcomes = evaluate_model(load_ppo(path), env_id, seeds, meta=read_policy_meta(path))
     return {"env_id": env_id, "seeds": [int(s) for s in seeds], **rates(outcomes),
             "failures": [{"seed": o.seed, "collision": o.collision} for o in outcomes
                          if not o.success]}
