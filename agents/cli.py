@@ -55,6 +55,15 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _folder(text: str) -> Path:
+    """An argparse type: an existing folder."""
+    path = Path(text)
+    if not path.is_dir():
+        raise argparse.ArgumentTypeError(
+            f"expected a folder, got {'a file' if path.exists() else 'no folder'} at {text!r}")
+    return path
+
+
 _SEED = _integer(0)
 _COUNT = _integer(1)
 
@@ -173,11 +182,12 @@ def add_evaluate(subparsers: argparse._SubParsersAction) -> None:  # type: ignor
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from agents.evaluation.compare import compare_command
+    from agents.evaluation.compare import DEFAULT_MODELS, compare_command
 
+    models = None if args.no_learned else args.models or DEFAULT_MODELS
     return compare_command(args.out, args.episodes, args.seed, args.workers, args.backend,
                            args.policy, progress=not args.no_progress,
-                           search=args.search_figure3, tier=args.tier)
+                           search=args.search_figure3, tier=args.tier, models=models)
 
 
 def add_compare(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -196,9 +206,15 @@ def add_compare(subparsers: argparse._SubParsersAction) -> None:  # type: ignore
     parser.add_argument("--workers", type=_COUNT, default=None,
                         help="processes (default: all cores)")
     parser.add_argument("--backend", choices=["local", "ray"], default="local")
-    parser.add_argument("--policy", action="append", default=None,
-                        help="benchmark only these (default: apf, astar, iapf, dwa, apf-rw, "
-                             "and ppo if models/ppo_iapf_nav.zip exists)")
+    chosen = parser.add_mutually_exclusive_group()
+    chosen.add_argument("--policy", action="append", default=None,
+                        help="benchmark only these, repeatable (default: apf, astar, iapf, dwa, "
+                             "apf-rw and every learned model in --models)")
+    chosen.add_argument("--models", type=_folder, default=None, metavar="DIR",
+                        help="the learned models benchmarked: every model zip in DIR but "
+                             "*_best.zip, as ppo-guided:PATH or ppo:PATH (default: models)")
+    chosen.add_argument("--no-learned", action="store_true",
+                        help="benchmark the scripted policies only")
     parser.add_argument("--search-figure3", action="store_true",
                         help="rerun the search for the Figure 3 setting and print it")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")

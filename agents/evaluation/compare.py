@@ -29,8 +29,10 @@ below as :data:`FIGURE3` so that the figure does not depend on a search at every
 
 Benchmark
 ---------
-Every policy (:func:`default_policies`: APF, A*, IAPF, DWA, APF-RW, and PPO when its model is
-present) on the four standard suites (:data:`SUITES`) for ``episodes`` seeds each
+Every policy (:func:`default_policies`: APF, A*, IAPF, DWA, APF-RW, then every learned model
+shipped in ``models/``, ``ppo-guided:PATH`` or ``ppo:PATH`` by its zip; ``--models DIR`` picks
+another folder, ``--no-learned`` none, ``--policy`` exactly the policies named; Figure 3 is
+APF and IAPF only) on the four standard suites (:data:`SUITES`) for ``episodes`` seeds each
 (:data:`DEFAULT_EPISODES`), starting at :data:`BENCHMARK_SEED` (seeds that training runs, which
 start at 0, are unlikely to have seen), the same seeds for every policy. Written to
 ``benchmark.md``, ``.csv`` and ``.json``.
@@ -38,8 +40,9 @@ start at 0, are unlikely to have seen), the same seeds for every policy. Written
 The hard tier runs the same policies on the same seeds on the five hard suites
 (:data:`HARD_SUITES`: clutter, narrow, maze, crowd, large; the crowd needs the ``crowd``
 extra), :data:`HARD_DEFAULT_EPISODES` seeds each by default (as many as the standard tier:
-a hard episode costs about twice a standard one, about 9 CPU-minutes in all with the six
-policies, so it is not part of ``make demo``), written to ``benchmark-hard.md``, ``.csv``
+a hard episode costs about twice a standard one, about 9 CPU-minutes in all with the five
+scripted policies and one model, more with each further model, so it is not part of
+``make demo``), written to ``benchmark-hard.md``, ``.csv``
 and ``.json``, and draws ``success-vs-difficulty.png``: each policy's success rate in
 equal-count bins of the difficulty metrics in
 :data:`agents.evaluation.stats.DIFFICULTY_AXES` (every record carries its scenario's
@@ -47,7 +50,7 @@ equal-count bins of the difficulty metrics in
 
 Outputs
 -------
-:func:`compare_command` checks the policies (``ppo:`` models loaded) and the output folder
+:func:`compare_command` checks the policies (learned models loaded) and the output folder
 before the first episode, and writes nothing until every episode of both parts has run; then
 each file is written atomically (:mod:`agents.evaluation.outputs`), so a failed run writes no
 file (at most it creates the folder). With ``--tier all`` nothing is written until both tiers
@@ -78,7 +81,9 @@ from agents.evaluation.harness import (
     evaluate,
     make_tasks,
     markdown_table,
+    model_spec,
     resolve_suite,
+    shipped_models,
     summarize,
     write_json,
 )
@@ -92,6 +97,7 @@ __all__ = [
     "BASELINES",
     "BENCHMARK_SEED",
     "DEFAULT_EPISODES",
+    "DEFAULT_MODELS",
     "DIFFICULTY_PLOT",
     "FIGURE3",
     "HARD_DEFAULT_EPISODES",
@@ -121,10 +127,10 @@ HARD_SUITES = tuple(HARD_ENV_IDS)  # IAPF-Nav-Clutter-v0, -Narrow-, -Maze-, -Cro
 TIERS = ("standard", "hard", "all")
 SCRIPTED = ("apf", "astar", "iapf")  # the paper's planners
 BASELINES = ("dwa", "apf-rw")  # the field's baselines (issue 11), where the harness has them
-DEFAULT_PPO_MODEL = Path("models/ppo_iapf_nav.zip")
+DEFAULT_MODELS = Path("models")  # the shipped learned models (the benchmark runs every one)
 BENCHMARK_SEED = 10_000
-DEFAULT_EPISODES = 50  # per suite and policy: the whole command in about 3 minutes on 2 cores
-HARD_DEFAULT_EPISODES = 50  # per hard suite and policy: about 9 CPU-minutes with six policies
+DEFAULT_EPISODES = 50  # per suite and policy: minutes on 2 cores, about 30% more per model
+HARD_DEFAULT_EPISODES = 50  # per hard suite and policy: see the module docstring
 DIFFICULTY_PLOT = "success-vs-difficulty.png"
 DIFFICULTY_BINS = 5  # equal-count bins per difficulty metric
 
@@ -287,13 +293,23 @@ def _outcome(result: EpisodeResult) -> str:
     return f"trapped, {result.final_distance:.1f} m from the goal"
 
 
-def default_policies(model: Path = DEFAULT_PPO_MODEL) -> list[str]:
-    """APF, A*, IAPF, DWA and APF-RW (the baselines where the harness registers them), plus
-    PPO when its model file is present."""
+def default_policies(models: str | Path | None = DEFAULT_MODELS) -> list[str]:
+    """APF, A*, IAPF, DWA and APF-RW (the baselines where the harness registers them), then
+    one spec per model zip in the folder ``models``, by file name
+    (:func:`~agents.evaluation.harness.shipped_models`: the ``*_best.zip`` checkpoints left
+    out), as :func:`~agents.evaluation.harness.model_spec` names it: ``ppo-guided:PATH`` for a
+    guided model, else ``ppo:PATH`` (recurrent and frame-stacked models included). A folder
+    that does not exist (a checkout without trained models), or ``None``, adds none.
+
+    :raises ValueError: ``models`` is a file, or holds a ``*.zip`` that is not a zip archive.
+    """
     policies = [spec for spec in (*SCRIPTED, *BASELINES) if spec in SCRIPTED_POLICIES]
-    if model.is_file():
-        policies.append(f"ppo:{model}")
-    return policies
+    if models is None:
+        return policies
+    folder = Path(models)
+    if folder.exists() and not folder.is_dir():
+        raise ValueError(f"models: expected a folder of model zips, got the file {folder}")
+    return policies + [model_spec(path) for path in shipped_models(folder)]
 
 
 def run_benchmark(
@@ -305,7 +321,8 @@ def run_benchmark(
     backend: str = "local",
     progress: bool = True,
 ) -> list[EpisodeResult]:
-    """Every policy on every suite, ``episodes`` seeds each from ``seed``."""
+    """Every policy on every suite, ``episodes`` seeds each from ``seed``; ``policies``
+    defaults to :func:`default_policies` (every model in :data:`DEFAULT_MODELS`)."""
     resolved = [suite for name in suites for suite in resolve_suite(name)]
     chosen = default_policies() if policies is None else list(policies)
     tasks = make_tasks(chosen, resolved, episodes, seed)
@@ -399,6 +416,7 @@ def compare_command(
     progress: bool = True,
     search: bool = False,
     tier: str = "standard",
+    models: str | Path | None = DEFAULT_MODELS,
 ) -> int:
     """The main job; prints the tables and where files went.
 
@@ -406,7 +424,8 @@ def compare_command(
     benchmark on :data:`HARD_SUITES` and the success-against-difficulty plot; ``"all"``: both.
     ``episodes`` defaults to :data:`DEFAULT_EPISODES` (standard) and
     :data:`HARD_DEFAULT_EPISODES` (hard); given, it serves both. ``seed`` defaults to
-    :data:`BENCHMARK_SEED`.
+    :data:`BENCHMARK_SEED`. ``policies`` defaults to :func:`default_policies` of ``models``
+    (every learned model shipped in that folder; ``None``: the scripted policies only).
 
     :raises ValueError: for an unknown tier, and whatever the checks before the first episode
         refuse (see the module docstring).
@@ -423,7 +442,7 @@ def compare_command(
     standard, hard = tier in ("standard", "all"), tier in ("hard", "all")
     standard_episodes = DEFAULT_EPISODES if episodes is None else episodes
     hard_episodes = HARD_DEFAULT_EPISODES if episodes is None else episodes
-    chosen = default_policies() if policies is None else list(policies)
+    chosen = default_policies(models) if policies is None else list(policies)
     # Everything that can be refused is refused before the first episode: the numbers, the
     # policies (ppo: models loaded), the extras the suites and plots need, the output folder.
     check_workers(workers)

@@ -157,12 +157,18 @@ def guided_policy(path: str | Path) -> Any:
                                                      stat.st_mtime_ns))
 
 
-@functools.lru_cache(maxsize=4)
+@functools.lru_cache(maxsize=8)
 def _cached_model(path: str, size: int, mtime_ns: int) -> Any:
     """:func:`agents.rl.ppo.load_ppo` once per file version (``size`` and ``mtime_ns`` key the
     cache)."""
+    import torch
+
     from agents.rl.ppo import load_ppo
 
+    # the harness runs one observation at a time: on these small networks torch's intra-op
+    # threads only add overhead (a recurrent policy took 35 ms a step with 2 threads on the
+    # busy 2-core machine, 1.1 ms with 1)
+    torch.set_num_threads(1)
     return load_ppo(path)
 
 

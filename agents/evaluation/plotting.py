@@ -72,16 +72,37 @@ POLICY_STYLES: dict[str, tuple[str, str]] = {
 _SPARE_STYLES = (("#7f7f7f", "X"), ("#bcbd22", "*"), ("#17becf", "h"), ("#d62728", "p"))
 
 
+_LEARNED_KINDS = ("ppo", "rppo", "ppo-guided")  # the spec prefixes of learned models
+
+
+def _learned_kind(spec: str) -> str | None:
+    kind, _, path = spec.partition(":")
+    return kind if kind in _LEARNED_KINDS and path else None
+
+
 def policy_label(spec: str) -> str:
-    """A policy spec as a legend shows it: ``ppo:models/x.zip`` becomes ``ppo (x.zip)``."""
-    if spec.startswith("ppo:"):
-        return f"ppo ({Path(spec[4:]).name})"
+    """A policy spec as a legend shows it: a learned model's ``KIND:models/x.zip`` becomes
+    ``KIND (x.zip)`` (``ppo``, ``rppo`` or ``ppo-guided``)."""
+    kind = _learned_kind(spec)
+    if kind is not None:
+        return f"{kind} ({Path(spec.partition(':')[2]).name})"
     return spec
 
 
-def _policy_style(spec: str, index: int) -> tuple[str, str]:
-    name = "ppo" if spec.startswith("ppo:") else spec
-    return POLICY_STYLES.get(name, _SPARE_STYLES[index % len(_SPARE_STYLES)])
+def _policy_styles(policies: Sequence[str]) -> list[tuple[str, str]]:
+    """Colour and marker per policy: the scripted ones' own, the first learned model
+    ``ppo``'s, every other policy a spare one by its index (so several models differ)."""
+    styles = []
+    first_learned = True
+    for index, spec in enumerate(policies):
+        if _learned_kind(spec) is not None and first_learned:
+            styles.append(POLICY_STYLES["ppo"])
+            first_learned = False
+        elif _learned_kind(spec) is None and spec in POLICY_STYLES:
+            styles.append(POLICY_STYLES[spec])
+        else:
+            styles.append(_SPARE_STYLES[index % len(_SPARE_STYLES)])
+    return styles
 
 
 def _range_labels(ranges: Sequence[tuple[float, float]]) -> list[str]:
@@ -136,11 +157,12 @@ def success_vs_difficulty(
     FigureCanvasAgg(figure)
     grid = np.atleast_1d(figure.subplots(rows, columns, squeeze=False)).ravel()
     spread = 0.7 / max(len(policies), 1)
+    styles = _policy_styles(policies)
     for ax, (key, label) in zip(grid, axes.items(), strict=False):
         binned = success_by_difficulty(records, key, bins)
         positions = np.arange(len(binned), dtype=np.float64)
         for index, policy in enumerate(policies):
-            color, marker = _policy_style(policy, index)
+            color, marker = styles[index]
             offset = (index - (len(policies) - 1) / 2) * spread
             shown = [(position, item.success[policy]) for position, item in
                      zip(positions, binned, strict=True) if policy in item.success]

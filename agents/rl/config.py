@@ -250,6 +250,8 @@ def parse_settings(values: Sequence[str]) -> dict[str, Any]:
         key = key.strip()
         if not sep or not key:
             raise ValueError(f"--set: expected KEY=VALUE, got {item!r}")
+        if key == "n_envs":
+            raise ValueError("--set: expected n_envs through --n-envs, got it in --set")
         if key in settings:
             raise ValueError(f"--set: expected each key once, got {key!r} twice")
         try:

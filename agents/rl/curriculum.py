@@ -53,11 +53,13 @@ class Curriculum:
                 weights <= 0):
             raise ValueError(f"base_weights: expected {len(self.suites)} positive numbers, got "
                              f"{base_weights!r}")
-        if not isinstance(window, int) or window < 1:
+        if not isinstance(window, int) or isinstance(window, bool) or window < 1:
             raise ValueError(f"window: expected a positive integer, got {window!r}")
-        if not 0 < floor <= 0.25:
+        if isinstance(floor, bool) or not isinstance(floor, (int, float)) or not (
+                0 < floor <= 0.25):
             raise ValueError(f"floor: expected a number in (0, 0.25], got {floor!r}")
-        if not isinstance(min_episodes, int) or not 1 <= min_episodes <= window:
+        if (not isinstance(min_episodes, int) or isinstance(min_episodes, bool)
+                or not 1 <= min_episodes <= window):
             raise ValueError(f"min_episodes: expected an integer in [1, window], got "
                              f"{min_episodes!r}")
         self.base_weights = weights / weights.sum()

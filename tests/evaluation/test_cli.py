@@ -129,6 +129,14 @@ def assert_one_line_error(status: int, stderr: str, command: str, message: str) 
         (["compare", "--seed", "-1"], "argument --seed: expected an integer >= 0, got -1"),
         (["compare", "--episodes", "-3"], "argument --episodes: expected an integer >= 1"),
         (["compare", "--workers", "0"], "argument --workers: expected an integer >= 1"),
+        (["compare", "--models", "nowhere"],
+         "argument --models: expected a folder, got no folder at 'nowhere'"),
+        (["compare", "--models", "pyproject.toml"],
+         "argument --models: expected a folder, got a file at 'pyproject.toml'"),
+        (["compare", "--models", "models", "--no-learned"],
+         "argument --no-learned: not allowed with argument --models"),
+        (["compare", "--policy", "apf", "--no-learned"],
+         "argument --no-learned: not allowed with argument --policy"),
         (["render", "--policy", "apf", "--out", "x.png", "--seed", "-5"],
          "argument --seed: expected an integer >= 0, got -5"),
         (["demo", "--seed", "-2"], "argument --seed: expected an integer >= 0, got -2"),
@@ -288,6 +296,39 @@ def test_compare_with_a_corrupt_model_writes_nothing(
     status, _, stderr = run(["compare", "--out", str(out), "--policy", "apf", "--policy",
                              f"ppo:{corrupt_model}", "--workers", "1", "--no-progress"], capsys)
     assert_one_line_error(status, stderr, "compare", "expected a stable-baselines3 PPO model")
+    assert not out.exists() or list(out.iterdir()) == []
+
+
+def test_compare_passes_the_models_folder_on(tmp_path: Path,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    seen: list[tuple[object, object]] = []
+
+    def record(*args: object, **kwargs: object) -> int:
+        seen.append((args[5], kwargs["models"]))  # the --policy list, the models folder
+        return 0
+
+    monkeypatch.setattr(compare, "compare_command", record)
+    for extra in ([], ["--models", str(tmp_path)], ["--no-learned"],
+                  ["--policy", "apf", "--policy", "iapf"]):
+        assert main(["compare", *extra]) == 0
+    assert seen == [(None, Path("models")), (None, tmp_path), (None, None),
+                    (["apf", "iapf"], Path("models"))]
+
+
+def test_compare_with_an_unloadable_shipped_model_writes_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import zipfile
+
+    no_episodes(monkeypatch)
+    models = tmp_path / "models"
+    models.mkdir()
+    with zipfile.ZipFile(models / "guided.zip", "w") as archive:
+        archive.writestr("iapf_guided.json", "{}")  # guided by its members, no model in it
+    out = tmp_path / "results"
+    status, _, stderr = run(["compare", "--out", str(out), "--models", str(models),
+                             "--workers", "1", "--no-progress"], capsys)
+    assert_one_line_error(status, stderr, "compare", str(models / "guided.zip"))
     assert not out.exists() or list(out.iterdir()) == []
 
 

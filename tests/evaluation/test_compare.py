@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import importlib.util
 import json
+import zipfile
 from pathlib import Path
 
 import gymnasium as gym
@@ -12,7 +13,6 @@ import pytest
 
 from agents.cli import main
 from agents.evaluation.compare import (
-    DEFAULT_PPO_MODEL,
     DIFFICULTY_PLOT,
     FIGURE3,
     HARD_SUITES,
@@ -22,8 +22,9 @@ from agents.evaluation.compare import (
     figure3_scenarios,
     search_figure3,
 )
-from agents.evaluation.harness import RECORD_KEYS
+from agents.evaluation.harness import RECORD_KEYS, shipped_models
 from agents.evaluation.stats import DIFFICULTY_AXES
+from agents.rl.guided import GUIDE_MEMBER
 from iapf_gym import HARD_ENV_IDS
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -71,22 +72,72 @@ def test_the_search_reproduces_the_fixed_setting() -> None:
     assert search_figure3(seeds=[FIGURE3.seed], workers=2, progress=False) == FIGURE3
 
 
-def test_the_default_policies_are_every_planner_and_ppo_when_trained(tmp_path: Path) -> None:
-    scripted = ["apf", "astar", "iapf", "dwa", "apf-rw"]
-    assert default_policies(tmp_path / "missing.zip") == scripted
-    model = tmp_path / "model.zip"
-    model.write_bytes(b"")
-    assert default_policies(model) == [*scripted, f"ppo:{model}"]
+SCRIPTED_DEFAULT = ["apf", "astar", "iapf", "dwa", "apf-rw"]
+
+
+def fake_model(path: Path, guided: bool) -> Path:
+    """A zip that :func:`~agents.evaluation.harness.model_spec` reads (it is never loaded)."""
+    with zipfile.ZipFile(path, "w") as archive:
+        archive.writestr("data", "{}")
+        if guided:
+            archive.writestr(GUIDE_MEMBER, "{}")
+    return path
+
+
+def test_the_default_policies_are_every_planner_and_every_shipped_model(tmp_path: Path
+                                                                        ) -> None:
+    models = tmp_path / "models"
+    models.mkdir()
+    plain = fake_model(models / "plain.zip", guided=False)
+    guided = fake_model(models / "guided.zip", guided=True)
+    fake_model(models / "guided_best.zip", guided=True)  # training's checkpoint: left out
+    (models / "plain.md").write_text("model card")
+    policies = default_policies(models)
+    # one entry per shipped model, by file name, its kind read from the zip
+    assert policies == [*SCRIPTED_DEFAULT, f"ppo-guided:{guided}", f"ppo:{plain}"]
+    assert default_policies(str(models)) == policies
+
+
+def test_no_shipped_model_gives_the_scripted_policies_only(tmp_path: Path) -> None:
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    fake_model(empty / "ppo_best.zip", guided=False)  # a checkpoint alone is no model
+    assert default_policies(empty) == SCRIPTED_DEFAULT
+    assert default_policies(tmp_path / "missing") == SCRIPTED_DEFAULT  # a checkout without
+    assert default_policies(None) == SCRIPTED_DEFAULT
+
+
+def test_a_models_folder_that_is_a_file_or_holds_no_zip_is_refused(tmp_path: Path) -> None:
+    model = fake_model(tmp_path / "model.zip", guided=False)
+    with pytest.raises(ValueError, match="models: expected a folder of model zips, got the "
+                                         "file"):
+        default_policies(model)
+    (tmp_path / "broken.zip").write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match=r"broken\.zip, got a file that is not a zip archive"):
+        default_policies(tmp_path)
+
+
+def test_the_default_benchmark_has_every_model_in_models() -> None:
+    # the real folder: whatever the lead ships there, each model once, none lost to _best
+    learned = [spec for spec in default_policies() if spec not in SCRIPTED_DEFAULT]
+    assert sorted(spec.split(":", 1)[1] for spec in learned) == sorted(
+        str(path) for path in shipped_models("models"))
+    for spec in learned:
+        with zipfile.ZipFile(spec.split(":", 1)[1]) as archive:
+            guided = GUIDE_MEMBER in archive.namelist()
+        assert spec.startswith("ppo-guided:" if guided else "ppo:")
+    if Path("models/ppo_guided.zip").is_file():
+        assert "ppo-guided:models/ppo_guided.zip" in learned
 
 
 def test_the_hard_tier_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    # every default policy (PPO too where the model is shipped) on the five hard suites
+    # every default policy (every model shipped in models/ too) on the five hard suites
     status = main(["compare", "--tier", "hard", "--out", str(tmp_path), "--episodes", "1",
                    "--workers", "2", "--no-progress"])
     assert status == 0
     policies = default_policies()
-    assert {"dwa", "apf-rw"} <= set(policies)
-    assert (f"ppo:{DEFAULT_PPO_MODEL}" in policies) == DEFAULT_PPO_MODEL.is_file()
+    assert policies[:5] == SCRIPTED_DEFAULT
+    assert len(policies) == 5 + len(shipped_models("models"))
     assert sorted(p.name for p in tmp_path.iterdir()) == [
         "benchmark-hard.csv", "benchmark-hard.json", "benchmark-hard.md", DIFFICULTY_PLOT]
     assert (tmp_path / DIFFICULTY_PLOT).read_bytes()[:8] == PNG

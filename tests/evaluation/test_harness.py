@@ -6,7 +6,9 @@ import dataclasses
 import importlib.util
 import json
 import math
+import zipfile
 from collections import OrderedDict
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -366,3 +368,65 @@ def test_trajectories_are_kept_only_on_request() -> None:
     assert kept.record.success
     assert isinstance(kept.positions, np.ndarray)
     np.testing.assert_allclose(kept.positions[0], (1.0, 3.0))
+
+
+def test_model_spec_reads_the_guide_record_and_shipped_models_skip_checkpoints(
+        tmp_path: Path) -> None:
+    from agents.rl.guided import GUIDE_MEMBER
+
+    plain, guided = tmp_path / "a.zip", tmp_path / "b.zip"
+    for path, members in ((plain, ["data"]), (guided, ["data", GUIDE_MEMBER])):
+        with zipfile.ZipFile(path, "w") as archive:
+            for name in members:
+                archive.writestr(name, "{}")
+    assert harness.model_spec(plain) == f"ppo:{plain}"
+    assert harness.model_spec(guided) == f"ppo-guided:{guided}"
+    with pytest.raises(FileNotFoundError, match="expected a trained model file, got no file"):
+        harness.model_spec(tmp_path / "missing.zip")
+    (tmp_path / "text.zip").write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="got a file that is not a zip archive"):
+        harness.model_spec(tmp_path / "text.zip")
+    (tmp_path / "a_best.zip").write_bytes(b"")
+    (tmp_path / "a.md").write_text("record")
+    assert harness.shipped_models(tmp_path) == [plain, guided, tmp_path / "text.zip"]
+    assert harness.shipped_models(tmp_path / "none") == []
+
+
+@pytest.fixture
+def one_torch_thread() -> Iterator[None]:
+    """One torch thread: an LSTM step is ~30x slower with two on a busy two-core machine."""
+    torch = pytest.importorskip("torch")
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.mark.skipif(importlib.util.find_spec("sb3_contrib") is None,
+                    reason="sb3-contrib is not installed")
+def test_rppo_spec_runs_a_recurrent_model_and_refuses_others(tmp_path: Path,
+                                                             one_torch_thread: None) -> None:
+    import gymnasium as gym
+    from sb3_contrib import RecurrentPPO
+    from stable_baselines3 import PPO
+
+    from agents.rl.memory import PolicyMeta, write_policy_meta
+
+    env = gym.make("IAPF-Nav-v0")
+    recurrent, plain = tmp_path / "rppo.zip", tmp_path / "ppo.zip"
+    RecurrentPPO("MlpLstmPolicy", env, n_steps=64, batch_size=64, seed=0, device="cpu",
+                 policy_kwargs={"lstm_hidden_size": 8}).save(recurrent)
+    write_policy_meta(recurrent, PolicyMeta(algo="recurrent_ppo"))
+    PPO("MlpPolicy", env, n_steps=64, batch_size=64, seed=0, device="cpu").save(plain)
+    env.close()
+    task = EpisodeTask(f"rppo:{recurrent}", resolve_suite_from(small_scenario()), 0)
+    first, second = run_episode(task), run_episode(task)
+    assert first.record.policy == f"rppo:{recurrent}" and first.record.steps > 0
+    assert without_timing(first.record) == without_timing(second.record)  # memory reset
+    assert make_policy(f"ppo:{recurrent}").meta.recurrent  # ppo: reads the record too
+    with pytest.raises(ValueError, match="expected a recurrent PPO model, got a ppo model"):
+        make_tasks([f"rppo:{plain}"], resolve_suite("paper"), episodes=1)
+    with pytest.raises(ValueError, match="or ppo:PATH, rppo:PATH or ppo-guided:PATH, got"):
+        make_policy("rppo:")
+    with pytest.raises(FileNotFoundError, match="expected a trained model file"):
+        make_policy(f"rppo:{tmp_path / 'missing.zip'}")

@@ -49,6 +49,25 @@ def test_panels_and_labels() -> None:
     figure = success_vs_difficulty(records(), axes={"tortuosity": "tortuosity"}, bins=2)
     assert len([ax for ax in figure.axes if ax.get_visible()]) == 1
     assert policy_label("ppo:models/ppo_iapf_nav.zip") == "ppo (ppo_iapf_nav.zip)"
+    assert policy_label("ppo-guided:models/ppo_guided.zip") == "ppo-guided (ppo_guided.zip)"
+    assert policy_label("rppo:models/ppo_mixture_rppo.zip") == "rppo (ppo_mixture_rppo.zip)"
     assert policy_label("dwa") == "dwa"
+
+
+def test_every_policy_has_its_own_style_with_several_models() -> None:
+    # the benchmark's default: five scripted policies and every shipped model
+    learned = ["ppo-guided:models/ppo_guided.zip", "ppo:models/ppo_iapf_nav.zip",
+               "ppo:models/ppo_mixture_fs4.zip", "ppo:models/ppo_mixture_rppo.zip"]
+    policies = ["apf", "astar", "iapf", "dwa", "apf-rw", *learned]
+    made = [{**record, "policy": policy} for record in records()[::2] for policy in policies]
+    figure = success_vs_difficulty(made, axes={"tortuosity": "tortuosity"}, bins=2)
+    (legend,) = figure.legends
+    assert [text.get_text() for text in legend.get_texts()] == [
+        "apf", "astar", "iapf", "dwa", "apf-rw", "ppo-guided (ppo_guided.zip)",
+        "ppo (ppo_iapf_nav.zip)", "ppo (ppo_mixture_fs4.zip)", "ppo (ppo_mixture_rppo.zip)"]
+    panel = next(ax for ax in figure.axes if ax.get_visible())
+    styles = [(line.get_color(), line.get_marker())
+              for line in (container.lines[0] for container in panel.containers)]
+    assert len(styles) == len(policies) and len(set(styles)) == len(policies)
     with pytest.raises(ValueError, match="axes: expected at least one difficulty metric"):
         success_vs_difficulty(records(), axes={})

@@ -20,6 +20,7 @@ from agents.evaluation.harness import (
     EpisodeTask,
     check_policy_spec,
     make_policy,
+    model_spec,
     resolve_suite,
     run_episode,
 )
@@ -31,10 +32,16 @@ from agents.rl.guided import (
     GUIDE_SIZE,
     GuidedObservation,
     GuidedPPOPolicy,
+    GuideMeta,
     params_from_dict,
     params_to_dict,
+    pursuit_action,
+    read_guide,
     read_guide_meta,
+    residual_action,
+    write_guide_meta,
 )
+from agents.rl.memory import PolicyMeta, read_policy_meta
 from agents.rl.ppo import evaluate_model, load_ppo, make_vec_env, rates, train_ppo
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -228,6 +235,157 @@ def test_train_cli_rejects_bad_mixtures(argv: list[str], message: str, tmp_path:
                  "--no-progress-bar", "--tensorboard-log", ""]) == 2
     assert message in capsys.readouterr().err
     assert not out.exists()
+
+
+# -- the residual action -------------------------------------------------------------------------
+RESIDUAL = TINY.replace(residual=True, n_steps=64, batch_size=64)
+
+
+@pytest.fixture(scope="module")
+def residual_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("residual") / "residual.zip"
+    train_ppo("IAPF-Nav-v0", timesteps=1024, n_envs=2, seed=0, out=path, vec_env="dummy",
+              config=RESIDUAL, guide_params=LAYER, progress_bar=False, tensorboard_log=None,
+              evaluate=False)
+    return path
+
+
+class _ActionRecorder(gym.Wrapper):  # type: ignore[type-arg]
+    """Records the action the env receives."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.actions: list[np.ndarray] = []
+
+    def step(self, action: np.ndarray) -> tuple:  # type: ignore[type-arg]
+        self.actions.append(np.array(action, copy=True))
+        return self.env.step(action)
+
+
+@pytest.mark.parametrize(("features", "expected"), [
+    ([0.3, -0.4, 0.1, 0.0, 0.5], [0.3, -0.4]),  # inside the unit disc: as it is
+    ([3.0, 4.0, 0.1, 0.0, 0.5], [0.6, 0.8]),  # the norm capped at 1, the direction kept
+    ([-5.0, 0.0, 0.9, 0.0, 0.9], [-1.0, 0.0]),
+    ([0.0, 0.0, 1.0, 1.0, 1.0], [0.0, 0.0]),  # no path: no pursuit
+])
+def test_pursuit_caps_the_lookahead_offset_at_unit_norm(features: list[float],
+                                                        expected: list[float]) -> None:
+    base = pursuit_action(np.asarray(features, dtype=np.float32))
+    assert base.shape == (2,) and base.dtype == np.float32
+    np.testing.assert_allclose(base, expected, atol=1e-6)
+
+
+def test_residual_action_adds_the_pursuit_and_clips() -> None:
+    features = np.array([3.0, 4.0, 0.1, 0.0, 0.5], dtype=np.float32)  # pursuit (0.6, 0.8)
+    np.testing.assert_allclose(residual_action(features, np.array([0.1, -0.3])), [0.7, 0.5],
+                               atol=1e-6)
+    np.testing.assert_array_equal(residual_action(features, np.array([[0.9, 0.5]])), [1, 1])
+    np.testing.assert_array_equal(residual_action(features, np.array([-2.0, -2.0])), [-1, -1])
+    no_path = np.array([0.0, 0.0, 1.0, 1.0, 1.0], dtype=np.float32)
+    np.testing.assert_allclose(residual_action(no_path, np.array([0.25, -0.5])), [0.25, -0.5])
+    assert residual_action(features, np.zeros(2)).dtype == np.float32
+
+
+def test_residual_observation_sends_the_clipped_sum_to_the_env() -> None:
+    recorder = _ActionRecorder(gym.make("IAPF-Nav-v0"))
+    env = GuidedObservation(recorder, LAYER, residual=True)
+    observation, _ = env.reset(seed=0, options={"scenario": str(U_TRAP)})
+    clipped = 0
+    for step, action in enumerate(np.random.default_rng(0).uniform(-1, 1, (30, 2))):
+        offset = observation[-GUIDE_SIZE:-GUIDE_SIZE + 2].astype(np.float64)
+        base = offset / max(1.0, float(np.linalg.norm(offset)))
+        assert np.linalg.norm(base) > 0.5  # a path to pursue on the U trap
+        command = np.zeros(2) if step == 0 else action.astype(np.float32)
+        observation, *_ = env.step(command)
+        np.testing.assert_allclose(recorder.actions[-1], np.clip(base + command, -1, 1),
+                                   atol=1e-6)
+        clipped += int(np.any(np.abs(base + command) > 1.0))
+    assert clipped > 0 and np.all(np.abs(np.stack(recorder.actions)) <= 1.0)
+    env.close()
+    plain = _ActionRecorder(gym.make("IAPF-Nav-v0"))
+    direct = GuidedObservation(plain, LAYER)  # not a residual: the action as given
+    direct.reset(seed=0, options={"scenario": str(U_TRAP)})
+    direct.step(np.array([0.5, -0.25], dtype=np.float32))
+    np.testing.assert_array_equal(plain.actions[-1], [0.5, -0.25])
+    direct.close()
+
+
+@pytest.mark.parametrize("action", [np.array([np.nan, 0.0]), np.array([0.0, np.inf]),
+                                    np.array([0.1, 0.2, 0.3]), np.zeros((2, 1))])
+def test_a_bad_residual_action_is_a_clear_error(action: np.ndarray) -> None:
+    env = GuidedObservation(gym.make("IAPF-Nav-v0"), LAYER, residual=True)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action: expected 2 finite numbers, got"):
+        env.step(action)
+    env.close()
+
+
+def _guide_zip(path: Path, **fields: object) -> Path:
+    record = {"layout_version": 1, "guide_size": GUIDE_SIZE,
+              "global_layer_params": params_to_dict(LAYER), **fields}
+    with zipfile.ZipFile(path, "w") as archive:
+        archive.writestr("data", "{}")
+        archive.writestr(GUIDE_MEMBER, json.dumps(record))
+    return path
+
+
+def test_the_residual_flag_round_trips_and_defaults_to_false(tmp_path: Path) -> None:
+    assert read_guide(_guide_zip(tmp_path / "old.zip")) == GuideMeta(LAYER, residual=False)
+    path = tmp_path / "new.zip"
+    with zipfile.ZipFile(path, "w") as archive:
+        archive.writestr("data", "{}")
+    write_guide_meta(path, LAYER, residual=True)
+    assert read_guide(path) == GuideMeta(LAYER, residual=True)
+    with pytest.raises(ValueError, match="got one that has it already"):
+        write_guide_meta(path, LAYER)
+
+
+@pytest.mark.parametrize("value", [1, "true", None])
+def test_a_non_bool_residual_flag_is_a_clear_error(tmp_path: Path, value: object) -> None:
+    path = _guide_zip(tmp_path / "bad.zip", residual=value)
+    with pytest.raises(ValueError, match="expected 'residual' true or false, got") as error:
+        read_guide(path)
+    assert str(path) in str(error.value)
+
+
+def test_short_residual_training_records_it_and_runs_in_the_harness(
+        residual_model: Path) -> None:
+    assert read_guide(residual_model) == GuideMeta(LAYER, residual=True)
+    assert read_policy_meta(residual_model) == PolicyMeta(algo="ppo", frame_stack=1)
+    spec = model_spec(residual_model)
+    assert spec == f"ppo-guided:{residual_model}"
+    assert "--guided --residual" in residual_model.with_suffix(".md").read_text()
+    policy = make_policy(spec)
+    assert isinstance(policy, GuidedPPOPolicy) and policy.residual
+    result = run_episode(EpisodeTask(spec, resolve_suite("IAPF-Nav-Trap-v0")[0], 0))
+    assert result.record.policy == spec and result.record.steps > 0
+
+
+def test_guided_policy_applies_the_residual_of_the_training_env(residual_model: Path) -> None:
+    model = load_ppo(residual_model)
+    policy = GuidedPPOPolicy(residual_model)
+    recorder = _ActionRecorder(gym.make("IAPF-Nav-Trap-v0"))
+    training = GuidedObservation(recorder, LAYER, residual=True)  # what PPO acted through
+    augmented, _ = training.reset(seed=1)
+    env = gym.make("IAPF-Nav-Trap-v0")
+    observation, info = env.reset(seed=1)
+    policy.reset(info)
+    moved_by_pursuit = 0
+    for _ in range(20):
+        action, _ = policy.predict(observation)
+        raw, _ = model.predict(augmented[None], deterministic=True)
+        command = np.clip(raw[0], -1.0, 1.0)
+        augmented, *_ = training.step(command)
+        np.testing.assert_array_equal(action, recorder.actions[-1])
+        moved_by_pursuit += int(not np.allclose(action, command, atol=1e-3))
+        observation, _, terminated, truncated, _ = env.step(action)
+        np.testing.assert_array_equal(np.concatenate([observation, augmented[-GUIDE_SIZE:]]),
+                                      augmented)
+        if terminated or truncated:
+            break
+    assert moved_by_pursuit > 0
+    env.close()
+    training.close()
 
 
 # -- the shipped model ----------------------------------------------------------------------------

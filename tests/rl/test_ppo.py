@@ -10,13 +10,17 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from agents.cli import main
 from agents.rl.config import (
     EVAL_SEED_START,
     TEST_SEEDS,
     PPOConfig,
     eval_seeds,
+    parse_settings,
     training_seed,
 )
+from agents.rl.guided import read_guide
+from agents.rl.memory import PolicyMeta, read_policy_meta
 from agents.rl.ppo import (
     PPOPolicy,
     evaluate_model,
@@ -159,6 +163,84 @@ def test_config_rejects_unknown_keys_and_bad_values() -> None:
         PPOConfig(gamma=1.5)
     with pytest.raises(ValueError, match="vec_env: expected"):
         make_vec_env(ENV_ID, n_envs=1, seed=0, vec_env="threads")
+
+
+@pytest.mark.parametrize(("changes", "message"), [
+    ({"residual": True}, "residual: expected guided=True"),
+    ({"guided": True, "residual": 1}, "residual: expected a bool, got 1"),
+    ({"frame_stack": 0}, "frame_stack: expected an integer in \\[1, 64\\], got 0"),
+    ({"frame_stack": 65}, "frame_stack: expected an integer in \\[1, 64\\], got 65"),
+    ({"frame_stack": True}, "frame_stack: expected an integer in \\[1, 64\\], got True"),
+    ({"algo": "a2c"}, "algo: expected 'ppo' or 'recurrent_ppo', got 'a2c'"),
+    ({"lstm_hidden_size": 0}, "lstm_hidden_size: expected a positive integer, got 0"),
+    ({"curriculum": "random"}, "curriculum: expected 'none' or 'learnability', got 'random'"),
+])
+def test_config_rejects_bad_memory_and_curriculum_settings(changes: dict[str, object],
+                                                           message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        PPOConfig().replace(**changes)
+
+
+def test_config_accepts_the_new_settings() -> None:
+    config = PPOConfig(guided=True, residual=True, frame_stack=64, algo="recurrent_ppo",
+                       curriculum="learnability")
+    assert config.to_dict()["frame_stack"] == 64 and config.residual
+
+
+def test_settings_are_read_as_json_with_lists_as_tuples() -> None:
+    settings = parse_settings(["log_std_init=-1.0", "net_arch=[256, 256]", "guided=true",
+                               "activation=relu", 'algo="ppo"', "n_steps= 64",
+                               "world_size=[25, 20.5]"])
+    assert settings == {"log_std_init": -1.0, "net_arch": (256, 256), "guided": True,
+                        "activation": "relu", "algo": "ppo", "n_steps": 64,
+                        "world_size": (25, 20.5)}
+    config = PPOConfig().replace(**settings)
+    assert config.net_arch == (256, 256) and config.log_std_init == -1.0
+    assert parse_settings([]) == {}
+    assert parse_settings(["activation=a=b"]) == {"activation": "a=b"}
+
+
+@pytest.mark.parametrize(("items", "message"), [
+    (["n_steps"], "--set: expected KEY=VALUE, got 'n_steps'"),
+    (["=64"], "--set: expected KEY=VALUE, got '=64'"),
+    (["n_steps=64", "n_steps=128"], "--set: expected each key once, got 'n_steps' twice"),
+])
+def test_bad_settings_fail_clearly(items: list[str], message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        parse_settings(items)
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--set", "bogus=1"], "unknown key(s) ['bogus']"),
+    (["--set", "n_steps"], "--set: expected KEY=VALUE, got 'n_steps'"),
+    (["--set", "frame_stack=0"], "frame_stack: expected an integer in [1, 64], got 0"),
+    (["--recurrent", "--curriculum", "learnability", "--vec", "dummy"],
+     "expected a mixture of at least two env ids"),
+])
+def test_train_cli_rejects_bad_settings_in_one_line(argv: list[str], message: str,
+                                                    tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "m.zip"
+    assert main(["train", *argv, "--timesteps", "64", "--out", str(out), "--no-eval",
+                 "--no-progress-bar", "--tensorboard-log", ""]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.startswith("iapf-nav train: error:")
+    assert len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_train_cli_flags_reach_the_saved_model(tmp_path: Path) -> None:
+    out = tmp_path / "cli.zip"
+    assert main(["train", "--env", ENV_ID, "--residual", "--frame-stack", "2", "--vec", "dummy",
+                 "--n-envs", "1", "--timesteps", "64", "--set", "n_steps=64",
+                 "--set", "batch_size=32", "--set", "n_epochs=1", "--set", "net_arch=[16]",
+                 "--out", str(out), "--no-eval", "--no-progress-bar",
+                 "--tensorboard-log", ""]) == 0
+    assert read_policy_meta(out) == PolicyMeta(algo="ppo", frame_stack=2)
+    assert read_guide(out).residual  # --residual implies --guided
+    record = out.with_suffix(".md").read_text()
+    assert '"net_arch": [16]' in record and '"n_steps": 64' in record
+    assert load_ppo(out).observation_space.shape == (2 * (36 + 5),)
 
 
 def test_test_seeds_are_the_benchmark_seeds() -> None:
