@@ -7,7 +7,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 TORCH := torch==2.13.0
 
-.PHONY: demo test lint venv clean
+.PHONY: demo test lint venv clean notebooks
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -15,7 +15,8 @@ $(BIN)/python:
 
 venv: $(BIN)/python
 
-# the benchmark that compare writes includes the shipped PPO model, so demo needs the rl extra
+# the benchmark that compare writes includes every shipped learned model (models/*.zip), so demo
+# needs the rl extra
 demo: venv
 	$(BIN)/pip install --quiet $(TORCH)
 	$(BIN)/pip install --quiet -e ".[eval,render,rl]"
@@ -26,6 +27,15 @@ test: venv
 	$(BIN)/pip install --quiet -e ".[test]"
 	$(BIN)/ruff check iapf_gym agents tests
 	$(BIN)/python -m pytest -q
+
+# the three notebooks executed in place at full size, so that their committed outputs (tables and
+# figures) are those of the code and of the models now in models/; each runs from notebooks/, and
+# 01 rewrites results/figure3.png as `make demo` does
+notebooks: venv
+	$(BIN)/pip install --quiet $(TORCH)
+	$(BIN)/pip install --quiet -e ".[eval,render,rl,notebooks]"
+	IAPF_NOTEBOOK_QUICK=0 $(BIN)/jupyter execute --inplace --timeout=900 \
+		notebooks/01_reproduce_paper.ipynb notebooks/02_benchmark.ipynb notebooks/03_ppo_vs_iapf.ipynb
 
 lint: venv
 	$(BIN)/ruff check iapf_gym agents tests

@@ -261,7 +261,7 @@ def _train(args: argparse.Namespace) -> int:
         out=Path(args.out), vec_env="dummy" if args.dummy else args.vec,
         progress_bar=not args.no_progress_bar,
         tensorboard_log=None if args.tensorboard_log == "" else args.tensorboard_log,
-        evaluate=not args.no_eval, max_wall_s=args.max_wall_s,
+        evaluate=not args.no_eval, max_wall_s=args.max_wall_s, init=args.init,
         command=args.command_line)
     print(f"saved {result.path} ({result.timesteps:,} steps, {result.wall_time_s / 60:.1f} min); "
           f"record {result.path.with_suffix('.md')}")
@@ -290,6 +290,9 @@ def add_train(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[t
     parser.add_argument("--set", action="append", default=None, metavar="KEY=VALUE",
                         help="override a PPOConfig field (agents/rl/config.py), e.g. "
                              "log_std_init=-1.0 or net_arch=[256,256]; repeatable")
+    parser.add_argument("--init", default=None, metavar="MODEL.zip",
+                        help="start from this model's network and optimiser (same settings; "
+                             "a continued run)")
     parser.add_argument("--timesteps", type=_COUNT, default=1_000_000,
                         help="env steps in total")
     parser.add_argument("--n-envs", type=_COUNT, default=8, help="parallel envs")

@@ -555,6 +555,7 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000, n_env
               guide_params: GlobalLayerParams | None = None,
               progress_bar: bool = True, tensorboard_log: str | None = "runs",
               evaluate: bool = True, max_wall_s: float | None = None,
+              init: str | Path | None = None,
               write_record: bool = True, command: str = "", verbose: int = 0) -> TrainResult:
     """Train PPO on ``env_id`` and save it to ``out`` (a ``.zip``).
 
@@ -581,8 +582,21 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000, n_env
     :param write_record: write ``<stem>.md`` (and ``<stem>_curve.png`` if matplotlib is
         installed) beside the model.
     :param command: the command line to put in the record.
+    :param init: a model zip saved by this function with the same settings to start from: its
+        network and optimiser state are loaded into the fresh model (a continued run; the
+        record says so). The env steps are counted anew.
     """
     config = (config or PPOConfig()).replace(n_envs=n_envs)
+    if init is not None:
+        init = Path(init)
+        if not init.is_file():
+            raise FileNotFoundError(f"init: expected a model zip to start from, got no file at "
+                                    f"{init}")
+        init_meta = read_policy_meta(init)
+        if (init_meta.algo, init_meta.frame_stack) != (config.algo, config.frame_stack):
+            raise ValueError(f"init: expected a {config.algo} model with frame stack "
+                             f"{config.frame_stack}, got {init_meta.algo} with "
+                             f"{init_meta.frame_stack} at {init}")
     if not isinstance(timesteps, int) or timesteps < 1:
         raise ValueError(f"timesteps: expected a positive integer, got {timesteps!r}")
     out_path = Path(out)
@@ -627,6 +641,13 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000, n_env
     start = time.perf_counter()
     try:
         model = build_model(venv, config, seed, tensorboard_log, verbose)
+        if init is not None:
+            try:
+                model.set_parameters(str(init), exact_match=True, device="cpu")
+            except Exception as error:  # a different network fails in many ways
+                raise ValueError(f"init: expected a model with this run's network, got "
+                                 f"{init} that does not fit ({type(error).__name__}: "
+                                 f"{error})") from None
         model.learn(total_timesteps=timesteps, callback=CallbackList(callbacks),
                     progress_bar=progress_bar, tb_log_name=out_path.stem)
         model.save(out_path)
@@ -652,7 +673,8 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000, n_env
                                if config.frame_stack > 1 else "")
                             + (" --recurrent" if config.algo == "recurrent_ppo" else "")
                             + (f" --curriculum {config.curriculum}"
-                               if config.curriculum != "none" else "")))
+                               if config.curriculum != "none" else "")
+                            + (f" --init {init}" if init is not None else "")))
     if write_record:
         extra = ""
         if curriculum_log is not None and curriculum_log.history:

@@ -256,15 +256,33 @@ def test_reading_a_curve_from_a_file_without_one_is_a_clear_error(tmp_path: Path
         read_training_curve(path)
 
 
-@pytest.mark.slow
-def test_notebook_03_runs_at_reduced_size(monkeypatch: pytest.MonkeyPatch) -> None:
-    nbformat = pytest.importorskip("nbformat")
-    nbclient = pytest.importorskip("nbclient")
-    monkeypatch.setenv("IAPF_NOTEBOOK_QUICK", "1")
-    notebook = nbformat.read(ROOT / "notebooks" / "03_ppo_vs_iapf.ipynb", as_version=4)
-    client = nbclient.NotebookClient(notebook, timeout=300, kernel_name="python3",
-                                     resources={"metadata": {"path": str(ROOT / "notebooks")}})
-    client.execute()
-    errors = [output for cell in notebook.cells if cell.cell_type == "code"
-              for output in cell.get("outputs", []) if output.get("output_type") == "error"]
-    assert not errors
+def test_init_starts_from_the_given_model(tmp_path: Path) -> None:
+    base = _train(tmp_path, "base.zip", timesteps=512, seed=3)
+    continued = train_ppo(ENV_ID, timesteps=256, n_envs=2, seed=5, out=tmp_path / "next.zip",
+                          vec_env="dummy", config=TINY.replace(learning_rate=1e-12),
+                          progress_bar=False, tensorboard_log=None, evaluate=False,
+                          init=base.path)
+    fresh = train_ppo(ENV_ID, timesteps=256, n_envs=2, seed=5, out=tmp_path / "fresh.zip",
+                      vec_env="dummy", config=TINY.replace(learning_rate=1e-12),
+                      progress_bar=False, tensorboard_log=None, evaluate=False)
+    # a vanishing learning rate: the continued model keeps the base model's network
+    np.testing.assert_allclose(_first_actions(continued.path), _first_actions(base.path),
+                               atol=1e-5)
+    assert not np.allclose(_first_actions(fresh.path), _first_actions(base.path), atol=1e-3)
+    assert f"--init {base.path}" in (tmp_path / "next.md").read_text()
+
+
+def test_init_with_other_settings_is_a_clear_error(tmp_path: Path) -> None:
+    base = _train(tmp_path, "base.zip", timesteps=256, seed=3)
+    with pytest.raises(ValueError, match="frame stack 2"):
+        train_ppo(ENV_ID, timesteps=256, n_envs=2, seed=5, out=tmp_path / "x.zip",
+                  vec_env="dummy", config=TINY.replace(frame_stack=2), progress_bar=False,
+                  tensorboard_log=None, evaluate=False, init=base.path)
+    with pytest.raises(ValueError, match="does not fit"):
+        train_ppo(ENV_ID, timesteps=256, n_envs=2, seed=5, out=tmp_path / "y.zip",
+                  vec_env="dummy", config=TINY.replace(net_arch=(8,)), progress_bar=False,
+                  tensorboard_log=None, evaluate=False, init=base.path)
+    with pytest.raises(FileNotFoundError, match="no file"):
+        train_ppo(ENV_ID, timesteps=256, n_envs=2, seed=5, out=tmp_path / "z.zip",
+                  vec_env="dummy", config=TINY, progress_bar=False, tensorboard_log=None,
+                  evaluate=False, init=tmp_path / "absent.zip")
