@@ -165,8 +165,8 @@ def add_evaluate(subparsers: argparse._SubParsersAction) -> None:  # type: ignor
     parser = subparsers.add_parser(
         "evaluate", help="run policies on suites over seeds; summary table and JSON records")
     parser.add_argument("--policy", action="append", required=True,
-                        help="apf, astar, iapf, dwa, apf-rw, ppo:PATH, rppo:PATH or "
-                             "ppo-guided:PATH (repeatable)")
+                        help="apf, astar, iapf, dwa, apf-rw, pursuit, pursuit-shield, "
+                             "ppo:PATH, rppo:PATH or ppo-guided:PATH (repeatable)")
     parser.add_argument("--scenario", action="append", required=True,
                         help="env id, generator name, scenario JSON file or folder (repeatable)")
     parser.add_argument("--episodes", type=_COUNT, default=20,
@@ -232,8 +232,8 @@ def add_render(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
     parser = subparsers.add_parser(
         "render", help="one episode to a PNG, or a GIF / MP4 animation (by extension)")
     parser.add_argument("--policy", required=True,
-                        help="apf, astar, iapf, dwa, apf-rw, ppo:PATH, rppo:PATH or "
-                             "ppo-guided:PATH")
+                        help="apf, astar, iapf, dwa, apf-rw, pursuit, pursuit-shield, "
+                             "ppo:PATH, rppo:PATH or ppo-guided:PATH")
     parser.add_argument("--scenario", default="IAPF-Nav-v0",
                         help="env id, generator name or scenario JSON file")
     parser.add_argument("--seed", type=_SEED, default=0)
@@ -249,7 +249,8 @@ def _train(args: argparse.Namespace) -> int:
     from agents.rl.ppo import train_ppo
 
     mixture = parse_env_mixture(args.env or ["IAPF-Nav-v0"])
-    config = PPOConfig(guided=args.guided or args.residual, residual=args.residual,
+    config = PPOConfig(guided=args.guided or args.residual or args.shield,
+                       residual=args.residual, shield=args.shield,
                        frame_stack=args.frame_stack,
                        algo="recurrent_ppo" if args.recurrent else "ppo",
                        curriculum=args.curriculum)
@@ -280,6 +281,9 @@ def add_train(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[t
     parser.add_argument("--residual", action="store_true",
                         help="with --guided (implied): the action is a residual on the pursuit "
                              "of the lookahead point")
+    parser.add_argument("--shield", action="store_true",
+                        help="with --guided (implied): the action passes through IAPF's safety "
+                             "filter, in training and evaluation")
     parser.add_argument("--frame-stack", type=_COUNT, default=1, metavar="K",
                         help="the policy sees the last K observations (default 1: none)")
     parser.add_argument("--recurrent", action="store_true",

@@ -1,8 +1,8 @@
 """The layering of ``agents/``: which wing may import which (issue 8's layout).
 
-planners import nothing from evaluation, rl, bench or cli; rl imports the planners' interface
-and the global layer (a planner service the guided policy consumes) only; evaluation imports
-planners and rl, never bench or cli; nothing imports cli.
+planners import nothing from evaluation, rl, bench or cli; rl imports the planners'
+interface, the global layer and the safety shield (planner services the guided policy
+consumes) only; evaluation imports planners and rl, never bench or cli; nothing imports cli.
 """
 
 from __future__ import annotations
@@ -17,7 +17,8 @@ WINGS = ("planners", "rl", "evaluation", "bench")
 # wing -> the agents.* modules it may import (prefixes)
 ALLOWED = {
     "planners": ("agents.planners",),
-    "rl": ("agents.rl", "agents.planners.policy", "agents.planners.global_layer"),
+    "rl": ("agents.rl", "agents.planners.policy", "agents.planners.global_layer",
+           "agents.planners.safety"),
     "evaluation": ("agents.evaluation", "agents.planners", "agents.rl"),
     "bench": ("agents.bench", "agents.planners", "agents.rl", "agents.evaluation"),
 }

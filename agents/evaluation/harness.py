@@ -109,7 +109,7 @@ RECORD_KEYS = (
     "compute_ms_per_step",
     "difficulty",
 )
-SCRIPTED_POLICIES = ("apf", "astar", "iapf", "apf-rw", "dwa")
+SCRIPTED_POLICIES = ("apf", "astar", "iapf", "apf-rw", "dwa", "pursuit", "pursuit-shield")
 DEFAULT_ENV_ID = "IAPF-Nav-v0"
 
 
@@ -199,8 +199,8 @@ def shipped_models(folder: str | Path = "models") -> list[Path]:
 
 
 def make_policy(spec: str) -> Any:
-    """A fresh policy for a spec: ``apf``, ``astar``, ``iapf``, ``apf-rw``, ``dwa``, ``ppo:PATH``
-    or ``ppo-guided:PATH``.
+    """A fresh policy for a spec: ``apf``, ``astar``, ``iapf``, ``apf-rw``, ``dwa``,
+    ``pursuit``, ``pursuit-shield``, ``ppo:PATH``, ``rppo:PATH`` or ``ppo-guided:PATH``.
 
     :raises ValueError: for an unknown spec.
     :raises FileNotFoundError: for a ``ppo:`` model file that does not exist.
@@ -225,6 +225,10 @@ def make_policy(spec: str) -> Any:
         from agents.planners.dwa import DWAPolicy
 
         return DWAPolicy()
+    if spec in ("pursuit", "pursuit-shield"):
+        from agents.planners.pursuit import PursuitPolicy
+
+        return PursuitPolicy(shield=spec == "pursuit-shield")
     if spec.startswith("ppo-guided:") and len(spec) > 11:
         return guided_policy(spec[11:])
     if spec.startswith("ppo:") and len(spec) > 4:

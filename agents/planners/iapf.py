@@ -376,6 +376,61 @@ def _nearest_feasible(vx: float, vy: float, lines: list[tuple[tuple[float, float
     return best
 
 
+def filter_command(episode: EpisodeInfo, known: np.ndarray, position: np.ndarray,
+                   command: np.ndarray, points: np.ndarray, unexplained: np.ndarray,
+                   objects: list[TrackedObject], safety_clearance: float, safety_time: float,
+                   safety_range: float) -> np.ndarray:
+    """The safety filter of the module docstring applied to ``command`` [m/s]: the walls and
+    the ``known`` circles (K, 3) within ``safety_range``, and every unexplained return of the
+    scan (``points``, ``unexplained``) with the approach speed of its tracked object."""
+    radius = episode.robot_radius
+    reach = safety_range
+    rate = 1.0 / safety_time
+    x, y = float(position[0]), float(position[1])
+    normals: list[tuple[float, float]] = []
+    bounds: list[float] = []
+    width, height = float(episode.world_size[0]), float(episode.world_size[1])
+    for rho, nx, ny in ((x - radius, -1.0, 0.0), (width - x - radius, 1.0, 0.0),
+                        (y - radius, 0.0, -1.0), (height - y - radius, 0.0, 1.0)):
+        if rho < reach:
+            normals.append((nx, ny))
+            bounds.append((rho - safety_clearance) * rate)
+    if len(known):
+        dx = known[:, 0] - x
+        dy = known[:, 1] - y
+        distance = np.hypot(dx, dy)
+        rho = distance - known[:, 2] - radius
+        for index in np.flatnonzero(rho < reach).tolist():
+            scale = 1.0 / max(float(distance[index]), 1e-12)
+            normals.append((float(dx[index]) * scale, float(dy[index]) * scale))
+            bounds.append((float(rho[index]) - safety_clearance) * rate)
+    if unexplained.any():
+        velocity_of = {}
+        for obj in objects:
+            if obj.age >= 1:
+                for beam in obj.beams:
+                    velocity_of[beam] = obj.velocity
+        for beam in np.flatnonzero(unexplained).tolist():
+            dx_b = float(points[beam, 0]) - x
+            dy_b = float(points[beam, 1]) - y
+            distance_b = math.hypot(dx_b, dy_b)
+            rho_b = distance_b - radius
+            if rho_b >= reach or distance_b < 1e-9:
+                continue
+            nx, ny = dx_b / distance_b, dy_b / distance_b
+            bound = (rho_b - safety_clearance) * rate
+            moving = velocity_of.get(beam)
+            if moving is not None:
+                # only an approach counts: a static object's estimate slides across the
+                # line of sight, and one receding must not let the robot close in faster
+                bound += min(0.0, float(moving[0]) * nx + float(moving[1]) * ny)
+            normals.append((nx, ny))
+            bounds.append(bound)
+    if not normals:
+        return command
+    return safety_filter(command, normals, bounds, episode.max_speed)
+
+
 class IAPFPolicy(LayeredPolicy):
     """The hybrid of section 4 (see the module docstring): the global layer of
     :mod:`agents.planners.global_layer` and the local potential field of eqs. (5)-(10).
@@ -575,50 +630,5 @@ class IAPFPolicy(LayeredPolicy):
         if episode is None:
             raise RuntimeError("expected reset(info) before predict, got no episode")
         p = self.params
-        radius = episode.robot_radius
-        reach = p.safety_range
-        rate = 1.0 / p.safety_time
-        x, y = float(position[0]), float(position[1])
-        normals: list[tuple[float, float]] = []
-        bounds: list[float] = []
-        width, height = float(episode.world_size[0]), float(episode.world_size[1])
-        for rho, nx, ny in ((x - radius, -1.0, 0.0), (width - x - radius, 1.0, 0.0),
-                            (y - radius, 0.0, -1.0), (height - y - radius, 0.0, 1.0)):
-            if rho < reach:
-                normals.append((nx, ny))
-                bounds.append((rho - p.safety_clearance) * rate)
-        known = self._known
-        if len(known):
-            dx = known[:, 0] - x
-            dy = known[:, 1] - y
-            distance = np.hypot(dx, dy)
-            rho = distance - known[:, 2] - radius
-            for index in np.flatnonzero(rho < reach).tolist():
-                scale = 1.0 / max(float(distance[index]), 1e-12)
-                normals.append((float(dx[index]) * scale, float(dy[index]) * scale))
-                bounds.append((float(rho[index]) - p.safety_clearance) * rate)
-        if unexplained.any():
-            velocity_of = {}
-            for obj in objects:
-                if obj.age >= 1:
-                    for beam in obj.beams:
-                        velocity_of[beam] = obj.velocity
-            for beam in np.flatnonzero(unexplained).tolist():
-                dx_b = float(points[beam, 0]) - x
-                dy_b = float(points[beam, 1]) - y
-                distance_b = math.hypot(dx_b, dy_b)
-                rho_b = distance_b - radius
-                if rho_b >= reach or distance_b < 1e-9:
-                    continue
-                nx, ny = dx_b / distance_b, dy_b / distance_b
-                bound = (rho_b - p.safety_clearance) * rate
-                moving = velocity_of.get(beam)
-                if moving is not None:
-                    # only an approach counts: a static object's estimate slides across the
-                    # line of sight, and one receding must not let the robot close in faster
-                    bound += min(0.0, float(moving[0]) * nx + float(moving[1]) * ny)
-                normals.append((nx, ny))
-                bounds.append(bound)
-        if not normals:
-            return command
-        return safety_filter(command, normals, bounds, episode.max_speed)
+        return filter_command(episode, self._known, position, command, points, unexplained,
+                              objects, p.safety_clearance, p.safety_time, p.safety_range)

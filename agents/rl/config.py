@@ -117,6 +117,9 @@ class PPOConfig:
     :param residual: with ``guided``: the action is a residual added to the pursuit of the
         lookahead point (:func:`agents.rl.guided.residual_action`), so the untrained policy
         already follows the global path and PPO learns the local deviations.
+    :param shield: with ``guided``: the action passes through IAPF's safety filter
+        (:class:`agents.planners.safety.SafetyShield`, default parameters, recorded in the zip)
+        in training and evaluation.
     :param frame_stack: the policy sees the last ``frame_stack`` observations
         (``VecFrameStack``; 1: none). Recorded in the zip (:mod:`agents.rl.memory`).
     :param algo: ``"ppo"`` or ``"recurrent_ppo"`` (sb3-contrib ``RecurrentPPO``, an LSTM of
@@ -156,6 +159,7 @@ class PPOConfig:
     lidar_scale: float = 5.0
     guided: bool = False
     residual: bool = False
+    shield: bool = False
     frame_stack: int = 1
     algo: str = "ppo"
     lstm_hidden_size: int = 128
@@ -200,12 +204,15 @@ class PPOConfig:
             raise ValueError(f"activation: expected 'tanh' or 'relu', got {self.activation!r}")
         if len(self.world_size) != 2 or min(self.world_size) <= 0:
             raise ValueError(f"world_size: expected two positive sizes, got {self.world_size!r}")
-        for name in ("guided", "residual"):
+        for name in ("guided", "residual", "shield"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: expected a bool, got {getattr(self, name)!r}")
         if self.residual and not self.guided:
             raise ValueError("residual: expected guided=True (the residual is added to the "
                              "global layer's pursuit), got guided=False")
+        if self.shield and not self.guided:
+            raise ValueError("shield: expected guided=True (the shield reads the global "
+                             "layer's classification of the returns), got guided=False")
         if (not isinstance(self.frame_stack, int) or isinstance(self.frame_stack, bool)
                 or not 1 <= self.frame_stack <= 64):
             raise ValueError(f"frame_stack: expected an integer in [1, 64], got "

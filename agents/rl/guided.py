@@ -26,6 +26,12 @@ what the paper's repulsive field does by hand: the deviation from the path near 
 (residual policy learning: Silver et al. 2018, "Residual Policy Learning"; Johannink et al.
 2019). The output spans [-1, 1]^2, so the residual can override the pursuit entirely.
 
+**Shield** (``shield``, recorded in the zip with its parameters): the action then passes
+through IAPF's own safety filter (:class:`agents.planners.safety.SafetyShield`, a control
+barrier function on the approach to walls, known obstacles and sensed returns, movers' approach
+speed included), in training and in evaluation alike. With it the comparison with IAPF is
+local field against learned policy under the same global layer *and* the same safety filter.
+
 :class:`GuidedObservation` wraps a single env for training; :class:`GuidedPPOPolicy` is the
 harness's ``ppo-guided:PATH``: the model and a layer built from the parameters stored in the
 model's zip (member :data:`GUIDE_MEMBER`, which stable-baselines3's loader ignores), so the
@@ -48,7 +54,8 @@ import gymnasium as gym
 import numpy as np
 
 from agents.planners.global_layer import GlobalLayer, GlobalLayerParams, GlobalStep
-from agents.planners.policy import EpisodeInfo, PlanRecord, decode_observation
+from agents.planners.policy import EpisodeInfo, Perception, PlanRecord, decode_observation
+from agents.planners.safety import SafetyShield, ShieldParams
 
 __all__ = [
     "GUIDE_CLIP",
@@ -66,6 +73,7 @@ __all__ = [
     "read_guide",
     "read_guide_meta",
     "residual_action",
+    "shielded_action",
     "write_guide_meta",
 ]
 
@@ -110,12 +118,14 @@ class GuideMeta:
 
     params: GlobalLayerParams
     residual: bool = False
+    shield: ShieldParams | None = None
 
 
-def write_guide_meta(path: str | Path, params: GlobalLayerParams, residual: bool = False
-                     ) -> None:
-    """Append :data:`GUIDE_MEMBER` (layout version, the layer's parameters and whether the
-    action is a residual on the pursuit) to the model zip at ``path``.
+def write_guide_meta(path: str | Path, params: GlobalLayerParams, residual: bool = False,
+                     shield: ShieldParams | None = None) -> None:
+    """Append :data:`GUIDE_MEMBER` (layout version, the layer's parameters, whether the
+    action is a residual on the pursuit, and the shield's parameters or ``null``) to the model
+    zip at ``path``.
 
     :raises ValueError: the zip has the member already.
     """
@@ -125,7 +135,9 @@ def write_guide_meta(path: str | Path, params: GlobalLayerParams, residual: bool
                              f"that has it already")
         archive.writestr(GUIDE_MEMBER, json.dumps({
             "layout_version": GUIDE_LAYOUT_VERSION, "guide_size": GUIDE_SIZE,
-            "residual": bool(residual), "global_layer_params": params_to_dict(params)},
+            "residual": bool(residual),
+            "shield": None if shield is None else dataclasses.asdict(shield),
+            "global_layer_params": params_to_dict(params)},
             indent=2))
 
 
@@ -134,8 +146,8 @@ def read_guide(path: str | Path) -> GuideMeta:
     the zip predates it).
 
     :raises FileNotFoundError: no file at ``path``.
-    :raises ValueError: not a zip, no :data:`GUIDE_MEMBER` (a plain PPO model), or another
-        layout version.
+    :raises ValueError: not a zip, no :data:`GUIDE_MEMBER` (a plain PPO model), another
+        layout version, or a malformed ``residual`` or ``shield`` record.
     """
     model_path = Path(path)
     if not model_path.is_file():
@@ -158,7 +170,16 @@ def read_guide(path: str | Path) -> GuideMeta:
     if not isinstance(residual, bool):
         raise ValueError(f"{model_path}: {GUIDE_MEMBER}: expected 'residual' true or false, got "
                          f"{residual!r}")
-    return GuideMeta(params_from_dict(meta["global_layer_params"]), residual)
+    shield = meta.get("shield")
+    if shield is not None:
+        if not isinstance(shield, dict) or set(shield) != {"clearance", "time", "range"}:
+            raise ValueError(f"{model_path}: {GUIDE_MEMBER}: expected 'shield' null or an object "
+                             f"with clearance, time and range, got {shield!r}")
+        try:
+            shield = ShieldParams(**shield)
+        except ValueError as error:
+            raise ValueError(f"{model_path}: {GUIDE_MEMBER}: {error}") from None
+    return GuideMeta(params_from_dict(meta["global_layer_params"]), residual, shield)
 
 
 def read_guide_meta(path: str | Path) -> GlobalLayerParams:
@@ -210,6 +231,7 @@ class Guide:
         self.layer = GlobalLayer(self.params)
         self.episode: EpisodeInfo | None = None
         self.last: GlobalStep | None = None
+        self.perception: Perception | None = None
         self._step = 0
 
     def reset(self, info: Mapping[str, Any]) -> None:
@@ -217,6 +239,7 @@ class Guide:
         self.episode = EpisodeInfo.from_info(info)
         self.layer.reset(self.episode)
         self.last = None
+        self.perception = None
         self._step = 0
 
     def features(self, observation: np.ndarray) -> np.ndarray:
@@ -230,6 +253,7 @@ class Guide:
         step = self.layer.update(perception.position, perception.ranges, self._step)
         self._step += 1
         self.last = step
+        self.perception = perception
         path = self.layer.path
         if step.target is None or path is None or len(path) == 0:
             return np.array([0.0, 0.0, 1.0, 1.0, 1.0], dtype=np.float32)
@@ -241,6 +265,22 @@ class Guide:
             remaining + REMAINING_SCALE)
         return np.array([offset[0], offset[1], distance / (1.0 + distance), 0.0,
                          remaining_feature], dtype=np.float32)
+
+
+def shielded_action(guide: Guide, shield: SafetyShield, action: np.ndarray) -> np.ndarray:
+    """``action`` (in [-1, 1]^2, a velocity over max speed as the env reads it) through the
+    shield, at the guide's latest observation and layer step."""
+    episode, step, perception = guide.episode, guide.last, guide.perception
+    if episode is None or step is None or perception is None:
+        raise RuntimeError("shielded_action: expected the guide's features of an observation "
+                           "first, got none")
+    command = np.clip(np.asarray(action, dtype=np.float64).reshape(2), -1.0, 1.0)
+    command *= episode.max_speed
+    speed = float(np.hypot(command[0], command[1]))
+    if speed > episode.max_speed:
+        command *= episode.max_speed / speed
+    filtered = shield.apply(perception.position, command, step, perception.ranges)
+    return np.clip(filtered / episode.max_speed, -1.0, 1.0).astype(np.float32)
 
 
 def guide_space(space: gym.spaces.Space[Any]) -> gym.spaces.Box:
@@ -262,27 +302,34 @@ class GuidedObservation(gym.Wrapper):  # type: ignore[type-arg]
     :param params: the global layer's parameters.
     :param residual: the action is a residual on the pursuit of the lookahead point
         (:func:`residual_action` of the latest guide entries) rather than the velocity itself.
+    :param shield: the action (after the residual) then passes through IAPF's safety filter
+        with these parameters (:func:`shielded_action`); ``None``: no shield.
     """
 
     def __init__(self, env: gym.Env, params: GlobalLayerParams | None = None,
-                 residual: bool = False) -> None:
+                 residual: bool = False, shield: ShieldParams | None = None) -> None:
         super().__init__(env)
         self.guide = Guide(params)
         self.residual = bool(residual)
+        self.shield = None if shield is None else SafetyShield(shield)
         self.observation_space = guide_space(env.observation_space)
         self._features = np.zeros(GUIDE_SIZE, dtype=np.float32)
 
     def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
         observation, info = self.env.reset(**kwargs)
         self.guide.reset(info)
+        if self.shield is not None and self.guide.episode is not None:
+            self.shield.reset(self.guide.episode)
         return self._augment(observation), info
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        if self.residual:
+        if self.residual or self.shield is not None:
             command = np.asarray(action, dtype=np.float32)
             if command.shape not in ((2,), (1, 2)) or not np.all(np.isfinite(command)):
                 raise ValueError(f"action: expected 2 finite numbers, got {action!r}")
-            action = residual_action(self._features, command)
+            action = residual_action(self._features, command) if self.residual else command
+            if self.shield is not None:
+                action = shielded_action(self.guide, self.shield, action)
         observation, reward, terminated, truncated, info = self.env.step(action)
         return self._augment(observation), float(reward), terminated, truncated, info
 
@@ -316,6 +363,7 @@ class GuidedPPOPolicy:
         self.model = model
         self.residual = guide.residual
         self.guide = Guide(guide.params)
+        self.shield = None if guide.shield is None else SafetyShield(guide.shield)
         self._runner: Any = None
 
     @property
@@ -341,6 +389,8 @@ class GuidedPPOPolicy:
     def reset(self, info: Mapping[str, Any]) -> None:
         """Episode start: the layer plans from the reset ``info``; the memory is cleared."""
         self.guide.reset(info)
+        if self.shield is not None and self.guide.episode is not None:
+            self.shield.reset(self.guide.episode)
         self._runner = None
 
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
@@ -367,4 +417,6 @@ class GuidedPPOPolicy:
         action = np.clip(self._runner.act(deterministic)[0], -1.0, 1.0)
         if self.residual:
             action = residual_action(features, action)
+        if self.shield is not None:
+            action = shielded_action(self.guide, self.shield, action)
         return (action.reshape(1, -1) if batched else action.reshape(-1)), None

@@ -50,6 +50,7 @@ from stable_baselines3.common.vec_env import (
 
 import iapf_gym  # registers the envs; RewardWeights for the training-time shaping
 from agents.planners.global_layer import GlobalLayerParams
+from agents.planners.safety import ShieldParams
 from agents.rl.config import (
     PPOConfig,
     allocate_envs,
@@ -181,7 +182,8 @@ def _env_factory(env_id: str, config: PPOConfig | None = None,
             env = ProximityPenalty(env, config.proximity_weight, config.proximity_margin,
                                    config.robot_radius, config.lidar_scale)
         if config.guided:
-            env = GuidedObservation(env, guide_params, config.residual)
+            env = GuidedObservation(env, guide_params, config.residual,
+                                    ShieldParams() if config.shield else None)
         return env
 
     return make
@@ -312,7 +314,8 @@ class EpisodeOutcome:
 
 def evaluate_model(model: Any, env_id: str, seeds: Sequence[int], n_parallel: int = 8,
                    guide_params: GlobalLayerParams | None = None, residual: bool = False,
-                   meta: PolicyMeta | None = None) -> list[EpisodeOutcome]:
+                   meta: PolicyMeta | None = None,
+                   shield: ShieldParams | None = None) -> list[EpisodeOutcome]:
     """Run ``model.predict(..., deterministic=True)`` for one episode per seed.
 
     Each episode is ``gym.make(env_id)`` reset with its seed, the loop of
@@ -323,6 +326,7 @@ def evaluate_model(model: Any, env_id: str, seeds: Sequence[int], n_parallel: in
     :param guide_params: a guided model: the envs get the guide entries of this layer
         (:class:`agents.rl.guided.GuidedObservation`; reward and outcome unchanged).
     :param residual: a guided model whose action is a residual on the pursuit.
+    :param shield: a guided model whose action passes through IAPF's safety filter.
     :param meta: frame stack and algorithm; by default a ``RecurrentPPO`` model is recurrent
         and nothing is stacked.
     :returns: one outcome per seed, in the order of ``seeds``.
@@ -335,7 +339,7 @@ def evaluate_model(model: Any, env_id: str, seeds: Sequence[int], n_parallel: in
     slots = min(max(1, n_parallel), len(queue))
     envs: list[gym.Env] = [gym.make(env_id) for _ in range(slots)]
     if guide_params is not None:
-        envs = [GuidedObservation(env, guide_params, residual) for env in envs]
+        envs = [GuidedObservation(env, guide_params, residual, shield) for env in envs]
     size = int(envs[0].observation_space.shape[0])
     runner = ModelRunner(model, meta, size, slots)
     running: list[list[Any] | None] = [None] * slots  # [seed, return, steps]
@@ -451,8 +455,9 @@ class HeldOutEval(BaseCallback):
     def __init__(self, env_id: str | Sequence[str], seeds: Sequence[int], eval_freq: int,
                  best_path: Path | None = None,
                  guide_params: GlobalLayerParams | None = None, residual: bool = False,
-                 meta: PolicyMeta | None = None) -> None:
+                 meta: PolicyMeta | None = None, shield: ShieldParams | None = None) -> None:
         super().__init__()
+        self.shield = shield
         self.env_ids = (env_id,) if isinstance(env_id, str) else tuple(env_id)
         self.guide_params = guide_params
         self.residual = residual
@@ -478,7 +483,7 @@ class HeldOutEval(BaseCallback):
         start = time.perf_counter()
         outcomes = [outcome for env_id in self.env_ids for outcome in evaluate_model(
             self.model, env_id, self.seeds, guide_params=self.guide_params,
-            residual=self.residual, meta=self.meta)]
+            residual=self.residual, meta=self.meta, shield=self.shield)]
         summary = rates(outcomes)
         summary = {"timesteps": int(self.num_timesteps), **summary,
                    "eval_wall_s": time.perf_counter() - start}
@@ -633,7 +638,7 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000, n_env
         per_suite = -(-config.eval_episodes // len(mixture))
         evaluation = HeldOutEval([name for name, _ in mixture], eval_seeds(per_suite),
                                  config.eval_freq, best_path, guide_params, config.residual,
-                                 meta)
+                                 meta, ShieldParams() if config.shield else None)
         callbacks.append(evaluation)
     limit = WallClockLimit(max_wall_s) if max_wall_s is not None else None
     if limit is not None:
@@ -657,7 +662,8 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000, n_env
         if saved is not None and saved.is_file():
             write_policy_meta(saved, meta)
             if guide_params is not None:
-                write_guide_meta(saved, guide_params, config.residual)
+                write_guide_meta(saved, guide_params, config.residual,
+                                 ShieldParams() if config.shield else None)
     result = TrainResult(
         path=out_path, best_path=best_path, env_id=label, seed=seed, n_envs=n_envs,
         vec_env=vec_env, timesteps_requested=timesteps, timesteps=int(model.num_timesteps),
@@ -669,6 +675,7 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000, n_env
                             f" --n-envs {n_envs} --seed {seed} --out {out_path}"
                             + f" --vec {vec_env}" + (" --guided" if config.guided else "")
                             + (" --residual" if config.residual else "")
+                            + (" --shield" if config.shield else "")
                             + (f" --frame-stack {config.frame_stack}"
                                if config.frame_stack > 1 else "")
                             + (" --recurrent" if config.algo == "recurrent_ppo" else "")

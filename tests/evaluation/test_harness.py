@@ -18,10 +18,12 @@ import iapf_gym
 from agents.evaluation import harness
 from agents.evaluation.harness import (
     RECORD_KEYS,
+    SCRIPTED_POLICIES,
     EpisodeRecord,
     EpisodeResult,
     EpisodeTask,
     Suite,
+    check_policy_spec,
     evaluate,
     evaluate_command,
     make_policy,
@@ -282,7 +284,8 @@ def test_the_difficulty_cache_is_bounded_and_hands_out_copies(
     ("spec", "error", "message"),
     [
         ("dqn", ValueError,
-         r"expected a policy in \['apf', 'astar', 'iapf', 'apf-rw', 'dwa'\] or ppo:PATH"),
+         r"expected a policy in \['apf', 'astar', 'iapf', 'apf-rw', 'dwa', 'pursuit', "
+         r"'pursuit-shield'\] or ppo:PATH"),
         ("ppo:", ValueError, "expected a policy in"),
         ("ppo:/no/such/model.zip", FileNotFoundError, "expected a trained model file"),
     ],
@@ -292,6 +295,23 @@ def test_bad_policy_specs(spec: str, error: type[Exception], message: str) -> No
         make_tasks([spec], resolve_suite("paper"), episodes=1)
     with pytest.raises(error, match=message):
         make_policy(spec)
+
+
+def test_pursuit_specs_run_the_pursuit_with_and_without_the_shield() -> None:
+    from agents.planners.pursuit import PursuitPolicy
+
+    for spec, shielded in (("pursuit", False), ("pursuit-shield", True)):
+        assert spec in SCRIPTED_POLICIES
+        check_policy_spec(spec)
+        policy = make_policy(spec)
+        assert isinstance(policy, PursuitPolicy) and (policy.shield is not None) == shielded
+    tasks = make_tasks(["pursuit", "pursuit-shield"], [resolve_suite_from(small_scenario())],
+                       episodes=1)
+    bare, shielded_result = (result.record for result in evaluate(tasks, workers=1,
+                                                                   progress=False))
+    assert (bare.policy, shielded_result.policy) == ("pursuit", "pursuit-shield")
+    assert bare.steps > 0 and shielded_result.steps > 0
+    assert not shielded_result.collision and shielded_result.min_clearance >= 0.0
 
 
 @pytest.mark.parametrize(

@@ -12,7 +12,6 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-import torch
 
 import iapf_gym  # noqa: F401  (registers the envs)
 from agents.cli import main
@@ -26,10 +25,12 @@ from agents.evaluation.harness import (
 )
 from agents.planners.global_layer import GlobalLayer, GlobalLayerParams
 from agents.planners.policy import EpisodeInfo, decode_observation
+from agents.planners.safety import SafetyShield, ShieldParams
 from agents.rl.config import PPOConfig, allocate_envs, mixture_label, parse_env_mixture
 from agents.rl.guided import (
     GUIDE_MEMBER,
     GUIDE_SIZE,
+    Guide,
     GuidedObservation,
     GuidedPPOPolicy,
     GuideMeta,
@@ -39,10 +40,11 @@ from agents.rl.guided import (
     read_guide,
     read_guide_meta,
     residual_action,
+    shielded_action,
     write_guide_meta,
 )
 from agents.rl.memory import PolicyMeta, read_policy_meta
-from agents.rl.ppo import evaluate_model, load_ppo, make_vec_env, rates, train_ppo
+from agents.rl.ppo import evaluate_model, load_ppo, make_vec_env, train_ppo
 
 ROOT = Path(__file__).resolve().parents[2]
 U_TRAP = ROOT / "tests" / "planners" / "fixtures" / "u_trap.json"
@@ -388,23 +390,172 @@ def test_guided_policy_applies_the_residual_of_the_training_env(residual_model: 
     training.close()
 
 
-# -- the shipped model ----------------------------------------------------------------------------
-SHIPPED = ROOT / "models" / "ppo_guided.zip"
-# issue 12's targets for ppo-guided [%], less 10 points, on 20 of the test seeds
-SHIPPED_FLOORS = {"IAPF-Nav-v0": 87.0, "IAPF-Nav-Trap-v0": 85.0, "IAPF-Nav-Unknown-v0": 83.0,
-                  "IAPF-Nav-Dynamic-v0": 80.0}
+# -- the shield -----------------------------------------------------------------------------------
+SHIELD = ShieldParams(clearance=0.05, time=0.3, range=1.2)  # not the default: must round-trip
 
 
-def test_shipped_guided_model_reaches_its_targets_less_ten_points() -> None:
-    # the episodes of GuidedPPOPolicy, batched: evaluate_model runs 8 at once through the same
-    # Guide (one global layer per env) on the unmodified env
-    model, params = load_ppo(SHIPPED), read_guide_meta(SHIPPED)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        measured = {env_id: 100.0 * rates(evaluate_model(model, env_id, range(10_000, 10_020),
-                                                         guide_params=params))["success_rate"]
-                    for env_id in SHIPPED_FLOORS}
-    finally:
-        torch.set_num_threads(threads)
-    assert all(measured[env_id] >= floor for env_id, floor in SHIPPED_FLOORS.items()), measured
+def _capped(action: np.ndarray) -> np.ndarray:
+    """``action`` clipped to [-1, 1]^2 with its norm capped at 1: what the env would run."""
+    clipped = np.clip(np.asarray(action, dtype=np.float64).reshape(2), -1.0, 1.0)
+    return clipped / max(1.0, float(np.linalg.norm(clipped)))
+
+
+def test_the_shield_record_round_trips_and_defaults_to_none(tmp_path: Path) -> None:
+    path = tmp_path / "shielded.zip"
+    with zipfile.ZipFile(path, "w") as archive:
+        archive.writestr("data", "{}")
+    write_guide_meta(path, LAYER, residual=True, shield=SHIELD)
+    assert read_guide(path) == GuideMeta(LAYER, residual=True, shield=SHIELD)
+    with zipfile.ZipFile(path) as archive:
+        assert json.loads(archive.read(GUIDE_MEMBER))["shield"] == {
+            "clearance": 0.05, "time": 0.3, "range": 1.2}
+    assert read_guide(_guide_zip(tmp_path / "old.zip")).shield is None  # predates the shield
+    assert read_guide(_guide_zip(tmp_path / "null.zip", shield=None)).shield is None
+    bare = tmp_path / "bare.zip"
+    with zipfile.ZipFile(bare, "w") as archive:
+        archive.writestr("data", "{}")
+    write_guide_meta(bare, LAYER)
+    with zipfile.ZipFile(bare) as archive:
+        assert json.loads(archive.read(GUIDE_MEMBER))["shield"] is None
+
+
+@pytest.mark.parametrize("value", [
+    {"clearance": 0.03, "time": 0.25, "range": 1.0, "radius": 0.2},  # an unknown key
+    [0.03, 0.25, 1.0],  # not an object
+    "default",
+    True,
+    {"clearance": 0.03},  # keys missing
+    {"clearance": -0.03, "time": 0.25, "range": 1.0},  # a bad value
+])
+def test_a_malformed_shield_record_is_a_clear_error(tmp_path: Path, value: object) -> None:
+    path = _guide_zip(tmp_path / "bad.zip", shield=value)
+    with pytest.raises(ValueError, match="shield") as error:
+        read_guide(path)
+    assert str(path) in str(error.value) and GUIDE_MEMBER in str(error.value)
+
+
+def test_shielded_action_needs_the_guides_features() -> None:
+    env = gym.make("IAPF-Nav-v0")
+    _, info = env.reset(seed=0)
+    env.close()
+    guide, shield = Guide(LAYER), SafetyShield()
+    guide.reset(info)
+    assert guide.episode is not None
+    shield.reset(guide.episode)
+    with pytest.raises(RuntimeError, match="expected the guide's features of an observation"):
+        shielded_action(guide, shield, np.zeros(2))
+
+
+@pytest.mark.parametrize("residual", [False, True])
+def test_shielded_observation_sends_the_shielded_action_to_the_env(residual: bool) -> None:
+    recorder = _ActionRecorder(gym.make("IAPF-Nav-v0"))
+    env = GuidedObservation(recorder, LAYER, residual=residual, shield=SHIELD)
+    observation, info = env.reset(seed=0, options={"scenario": str(U_TRAP)})
+    # the same layer and filter, driven by hand in lockstep
+    guide, shield = Guide(LAYER), SafetyShield(SHIELD)
+    guide.reset(info)
+    assert guide.episode is not None
+    shield.reset(guide.episode)
+    base = guide.episode.observation_size
+    rng = np.random.default_rng(0)
+    engaged = 0
+    for _ in range(150):
+        features = guide.features(observation[:base])
+        np.testing.assert_array_equal(features, observation[base:])
+        # east at full speed, into the U's back (x = 11.3 for the robot), a little noise; as a
+        # residual, the same less the pursuit (which would lead round the U)
+        action = (np.array([1.0, 0.0]) + rng.uniform(-0.3, 0.3, 2)).astype(np.float32)
+        if residual:
+            action = action - pursuit_action(features)
+        command = residual_action(features, action) if residual else action
+        expected = shielded_action(guide, shield, command)
+        observation, _, terminated, truncated, _ = env.step(action)
+        np.testing.assert_array_equal(recorder.actions[-1], expected)
+        engaged += int(not np.allclose(expected, _capped(command), atol=1e-6))
+        assert not terminated
+        if truncated:
+            break
+    assert engaged > 10  # the filter changed the action, not just the speed cap
+    env.close()
+
+
+def test_shield_needs_the_guided_layer() -> None:
+    with pytest.raises(ValueError, match="shield: expected guided=True"):
+        PPOConfig(shield=True)
+    with pytest.raises(ValueError, match="shield: expected a bool, got 1"):
+        PPOConfig(guided=True, shield=1)  # type: ignore[arg-type]
+    assert PPOConfig(guided=True, shield=True).shield
+
+
+SHIELDED = RESIDUAL.replace(shield=True)
+
+
+@pytest.fixture(scope="module")
+def shielded_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("shielded") / "shielded.zip"
+    train_ppo("IAPF-Nav-v0", timesteps=1024, n_envs=2, seed=0, out=path, vec_env="dummy",
+              config=SHIELDED, guide_params=LAYER, progress_bar=False, tensorboard_log=None,
+              evaluate=False)
+    return path
+
+
+def test_short_shielded_training_records_it_and_runs_in_the_harness(
+        shielded_model: Path) -> None:
+    assert read_guide(shielded_model) == GuideMeta(LAYER, residual=True, shield=ShieldParams())
+    record = shielded_model.with_suffix(".md").read_text()
+    assert "--guided --residual --shield" in record and '"shield": true' in record
+    spec = model_spec(shielded_model)
+    policy = make_policy(spec)
+    assert isinstance(policy, GuidedPPOPolicy) and policy.residual
+    assert policy.shield is not None and policy.shield.params == ShieldParams()
+    result = run_episode(EpisodeTask(spec, resolve_suite("IAPF-Nav-Unknown-v0")[0], 4))
+    assert result.record.steps > 0
+    # the batched evaluation of training runs the same episode through the same shield
+    outcome, = evaluate_model(load_ppo(shielded_model), "IAPF-Nav-Unknown-v0", [4],
+                              guide_params=LAYER, residual=True, shield=ShieldParams())
+    assert (outcome.steps, outcome.success, outcome.collision) == (
+        result.record.steps, result.record.success, result.record.collision)
+
+
+def test_guided_policy_applies_the_shield_of_the_training_env(shielded_model: Path) -> None:
+    model = load_ppo(shielded_model)
+    policy = GuidedPPOPolicy(shielded_model)
+    recorder = _ActionRecorder(gym.make("IAPF-Nav-Unknown-v0"))
+    training = GuidedObservation(recorder, LAYER, residual=True, shield=ShieldParams())
+    augmented, _ = training.reset(seed=4)
+    env = gym.make("IAPF-Nav-Unknown-v0")
+    observation, info = env.reset(seed=4)
+    policy.reset(info)
+    engaged = 0
+    for _ in range(300):
+        action, _ = policy.predict(observation)
+        raw, _ = model.predict(augmented[None], deterministic=True)
+        unshielded = residual_action(augmented[-GUIDE_SIZE:], np.clip(raw[0], -1.0, 1.0))
+        augmented, *_ = training.step(np.clip(raw[0], -1.0, 1.0))
+        np.testing.assert_array_equal(action, recorder.actions[-1])
+        engaged += int(not np.allclose(action, _capped(unshielded), atol=1e-6))
+        observation, _, terminated, truncated, _ = env.step(action)
+        np.testing.assert_array_equal(np.concatenate([observation, augmented[-GUIDE_SIZE:]]),
+                                      augmented)
+        if terminated or truncated:
+            break
+    assert engaged > 0
+    env.close()
+    training.close()
+
+
+def test_train_cli_shield_reaches_the_saved_model(tmp_path: Path) -> None:
+    out = tmp_path / "cli.zip"
+    assert main(["train", "--shield", "--env", "IAPF-Nav-v0", "--vec", "dummy", "--n-envs", "1",
+                 "--timesteps", "64", "--set", "n_steps=64", "--set", "batch_size=32",
+                 "--set", "n_epochs=1", "--set", "net_arch=[16]", "--out", str(out),
+                 "--no-eval", "--no-progress-bar", "--tensorboard-log", ""]) == 0
+    # --shield implies --guided, with the default layer and IAPF's filter
+    assert read_guide(out) == GuideMeta(GlobalLayerParams(), residual=False,
+                                        shield=ShieldParams())
+    with zipfile.ZipFile(out) as archive:
+        assert json.loads(archive.read(GUIDE_MEMBER))["shield"] == dataclasses.asdict(
+            ShieldParams())
+    command = next(line for line in out.with_suffix(".md").read_text().splitlines()
+                   if line.startswith("- command:"))
+    assert "iapf-nav train --shield" in command

@@ -1,0 +1,71 @@
+"""Every shipped learned model loads and reaches issue 12's targets less ten points on 20 of the
+test seeds (10000-10019), through the same batched evaluation the training used
+(:func:`agents.rl.ppo.evaluate_model`, its record and memory read from the zip)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+torch = pytest.importorskip("torch")
+
+from agents.evaluation.harness import make_policy, model_spec, shipped_models  # noqa: E402
+from agents.rl.guided import read_guide  # noqa: E402
+from agents.rl.memory import read_policy_meta  # noqa: E402
+from agents.rl.ppo import evaluate_model, load_ppo, rates  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+MODELS = ROOT / "models"
+SEEDS = range(10_000, 10_020)
+# issue 12's success targets [%] less 10 points: ppo-guided on the four suites; the best PPO on
+# the mixture (the frame-stacked one) on the paper suite; the first PPO (paper suite only) had
+# 90% as its target
+FLOORS: dict[str, dict[str, float]] = {
+    "ppo_guided.zip": {"IAPF-Nav-v0": 87.0, "IAPF-Nav-Trap-v0": 85.0,
+                       "IAPF-Nav-Unknown-v0": 83.0, "IAPF-Nav-Dynamic-v0": 80.0},
+    "ppo_mixture_fs4.zip": {"IAPF-Nav-v0": 83.0},
+    "ppo_iapf_nav.zip": {"IAPF-Nav-v0": 80.0},
+}
+
+
+def test_the_expected_models_are_shipped() -> None:
+    names = {path.name for path in shipped_models(MODELS)}
+    assert set(FLOORS) <= names, names
+    for path in shipped_models(MODELS):
+        assert path.with_suffix(".md").is_file(), f"{path} has no training record"
+
+
+@pytest.mark.parametrize("name", sorted(FLOORS))
+def test_shipped_model_reaches_its_targets_less_ten_points(name: str) -> None:
+    path = MODELS / name
+    model, meta = load_ppo(path), read_policy_meta(path)
+    guide = read_guide(path) if model_spec(path).startswith("ppo-guided:") else None
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        measured = {env_id: 100.0 * rates(evaluate_model(
+            model, env_id, SEEDS, guide_params=guide.params if guide else None,
+            residual=guide.residual if guide else False, meta=meta))["success_rate"]
+            for env_id in FLOORS[name]}
+    finally:
+        torch.set_num_threads(threads)
+    assert all(measured[env_id] >= floor for env_id, floor in FLOORS[name].items()), measured
+
+
+@pytest.mark.parametrize("path", shipped_models(MODELS), ids=lambda path: path.name)
+def test_every_shipped_model_acts_through_its_harness_spec(path: Path) -> None:
+    policy = make_policy(model_spec(path))
+    env = gym.make("IAPF-Nav-Trap-v0")
+    observation, info = env.reset(seed=SEEDS[0])
+    policy.reset(info)
+    for _ in range(30):
+        action, _ = policy.predict(observation, deterministic=True)
+        assert action.shape == (2,) and np.all(np.abs(action) <= 1.0)
+        observation, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            break
+    env.close()
