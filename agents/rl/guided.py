@@ -352,7 +352,7 @@ class GuidedPPOPolicy:
     """
 
     def __init__(self, path: str | Path, model: Any = None) -> None:
-        from agents.rl.memory import read_policy_meta
+        from agents.rl.memory import EpisodeRunner, read_policy_meta
 
         guide = read_guide(path)
         self.meta = read_policy_meta(path)
@@ -364,7 +364,7 @@ class GuidedPPOPolicy:
         self.residual = guide.residual
         self.guide = Guide(guide.params)
         self.shield = None if guide.shield is None else SafetyShield(guide.shield)
-        self._runner: Any = None
+        self._runner = EpisodeRunner(model, self.meta)
 
     @property
     def layer(self) -> GlobalLayer:
@@ -391,7 +391,7 @@ class GuidedPPOPolicy:
         self.guide.reset(info)
         if self.shield is not None and self.guide.episode is not None:
             self.shield.reset(self.guide.episode)
-        self._runner = None
+        self._runner.clear()
 
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
@@ -399,22 +399,11 @@ class GuidedPPOPolicy:
 
         :raises RuntimeError: if :meth:`reset` was never called.
         """
-        from agents.rl.memory import ModelRunner
+        from agents.rl.memory import single_observation
 
-        obs = np.asarray(observation, dtype=np.float32)
-        batched = obs.ndim == 2
-        if batched and obs.shape[0] != 1:
-            raise ValueError(f"observation: expected one observation, shape (n,) or (1, n), got "
-                             f"{obs.shape}")
-        flat = obs.reshape(-1)
+        flat, batched = single_observation(observation)
         features = self.guide.features(flat)
-        augmented = np.concatenate([flat, features])
-        if self._runner is None:
-            self._runner = ModelRunner(self.model, self.meta, augmented.size)
-            self._runner.start(0, augmented)
-        else:
-            self._runner.observe(0, augmented)
-        action = np.clip(self._runner.act(deterministic)[0], -1.0, 1.0)
+        action = self._runner.act(np.concatenate([flat, features]), deterministic)
         if self.residual:
             action = residual_action(features, action)
         if self.shield is not None:

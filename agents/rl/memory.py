@@ -30,10 +30,12 @@ import numpy as np
 __all__ = [
     "ALGOS",
     "POLICY_MEMBER",
+    "EpisodeRunner",
     "FrameStack",
     "ModelRunner",
     "PolicyMeta",
     "read_policy_meta",
+    "single_observation",
     "write_policy_meta",
 ]
 
@@ -177,3 +179,45 @@ class ModelRunner:
                                                 deterministic=deterministic)
         self.fresh[:] = False
         return np.asarray(action, dtype=np.float32).reshape(self.n, -1)
+
+
+def single_observation(observation: np.ndarray) -> tuple[np.ndarray, bool]:
+    """One observation, shape ``(n,)`` or ``(1, n)``, as a flat float32 array, and whether it
+    came batched (the policy interface answers a ``(1, n)`` observation with a ``(1, 2)``
+    action).
+
+    :raises ValueError: any other shape.
+    """
+    obs = np.asarray(observation, dtype=np.float32)
+    batched = obs.ndim == 2
+    if obs.ndim not in (1, 2) or (batched and obs.shape[0] != 1):
+        raise ValueError(f"observation: expected one observation, shape (n,) or (1, n), got "
+                         f"{obs.shape}")
+    return obs.reshape(-1), batched
+
+
+class EpisodeRunner:
+    """A :class:`ModelRunner` for one episode at a time, as the harness's policies use it:
+    :meth:`clear` at each episode's start, then :meth:`act` on each observation in order.
+
+    :param model: the loaded model.
+    :param meta: how it runs.
+    """
+
+    def __init__(self, model: Any, meta: PolicyMeta) -> None:
+        self.model = model
+        self.meta = meta
+        self._runner: ModelRunner | None = None
+
+    def clear(self) -> None:
+        """A new episode: the next :meth:`act` starts it, with no memory."""
+        self._runner = None
+
+    def act(self, observation: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        """The action (2,), clipped to [-1, 1], for the episode's next (flat) observation."""
+        if self._runner is None:
+            self._runner = ModelRunner(self.model, self.meta, observation.size)
+            self._runner.start(0, observation)
+        else:
+            self._runner.observe(0, observation)
+        return np.clip(self._runner.act(deterministic)[0], -1.0, 1.0)

@@ -60,7 +60,14 @@ from agents.rl.config import (
 )
 from agents.rl.curriculum import Curriculum, SuiteSampler
 from agents.rl.guided import GuidedObservation, write_guide_meta
-from agents.rl.memory import ModelRunner, PolicyMeta, read_policy_meta, write_policy_meta
+from agents.rl.memory import (
+    EpisodeRunner,
+    ModelRunner,
+    PolicyMeta,
+    read_policy_meta,
+    single_observation,
+    write_policy_meta,
+)
 from agents.rl.vec import (
     NativeVecEnv,
     VecProximityPenalty,
@@ -850,13 +857,13 @@ class PPOPolicy:
         self.model = model
         self.meta = meta or PolicyMeta(algo="recurrent_ppo" if _is_recurrent(model) else "ppo")
         self._reset_called = False
-        self._runner: ModelRunner | None = None
+        self._runner = EpisodeRunner(self.model, self.meta)
 
     def reset(self, info: Mapping[str, Any]) -> None:
         """Episode start: the memory is cleared (``predict`` before the first ``reset``
         raises, as for every policy)."""
         self._reset_called = True
-        self._runner = None
+        self._runner.clear()
 
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
@@ -867,18 +874,8 @@ class PPOPolicy:
         """
         if not self._reset_called:
             raise RuntimeError("predict: expected reset(info) after env.reset, got no episode")
-        obs = np.asarray(observation, dtype=np.float32)
-        batched = obs.ndim == 2
-        if batched and obs.shape[0] != 1:
-            raise ValueError(f"observation: expected one observation, shape (n,) or (1, n), got "
-                             f"{obs.shape}")
-        flat = obs.reshape(-1)
-        if self._runner is None:
-            self._runner = ModelRunner(self.model, self.meta, flat.size)
-            self._runner.start(0, flat)
-        else:
-            self._runner.observe(0, flat)
-        action = np.clip(self._runner.act(deterministic)[0], -1.0, 1.0)
+        flat, batched = single_observation(observation)
+        action = self._runner.act(flat, deterministic)
         return (action.reshape(1, -1) if batched else action.reshape(-1)), None
 
 
