@@ -31,10 +31,10 @@ FLOORS: dict[str, dict[str, float]] = {
 }
 # the PPO models on the mixture miss their target (paper >= 93%) by more than 10 points (see the
 # README): what is asserted for them is a regression floor instead, their success on these 20
-# seeds when they were shipped less 10 points (fs4: 70%, recurrent: __RPPO20__%)
+# seeds when they were shipped less 10 points (fs4: 70%, recurrent: 75%)
 REGRESSION_FLOORS: dict[str, dict[str, float]] = {
     "ppo_mixture_fs4.zip": {"IAPF-Nav-v0": 60.0},
-    "ppo_mixture_rppo.zip": {"IAPF-Nav-v0": __RPPOFLOOR__},
+    "ppo_mixture_rppo.zip": {"IAPF-Nav-v0": 65.0},
 }
 
 
