@@ -1,7 +1,11 @@
 """PPO on IAPF-Nav: training, loading, held-out evaluation, and the policy wrapper.
 
 Training (``iapf-nav train --algo ppo``) is stable-baselines3 PPO (Schulman et al. 2017,
-"Proximal Policy Optimization Algorithms") on the native vector env
+"Proximal Policy Optimization Algorithms"), or sb3-contrib's ``RecurrentPPO`` (``--recurrent``),
+optionally over stacked observations (``--frame-stack``; both recorded in the zip,
+:mod:`agents.rl.memory`), on a mixture of suites (with a learnability curriculum,
+:mod:`agents.rl.curriculum`) or under IAPF's global layer (:mod:`agents.rl.guided`), on the
+native vector env
 (:class:`iapf_gym.vector.IAPFNavVectorEnv` through :class:`agents.rl.vec.NativeVecEnv`; or
 ``DummyVecEnv`` / ``SubprocVecEnv`` over single envs, ``--vec``) behind ``VecMonitor`` and,
 for the rewards only, ``VecNormalize``. Every
@@ -20,6 +24,7 @@ command) so the rest of the project works without the ``rl`` extra.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import importlib
 import importlib.util
@@ -696,9 +701,11 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000, n_env
         if guide_params is not None:
             from agents.rl.guided import GUIDE_LAYOUT_VERSION, params_to_dict
 
-            extra += (f"Guided (`ppo-guided`, observation layout version {GUIDE_LAYOUT_VERSION})"
-                     f"; global layer parameters (also stored in the zip): "
-                     f"`{json.dumps(params_to_dict(guide_params))}`")
+            shield = json.dumps(dataclasses.asdict(ShieldParams())) if config.shield else "none"
+            extra += (f"Guided (`ppo-guided`, observation layout version {GUIDE_LAYOUT_VERSION}"
+                      f", residual {str(config.residual).lower()}, shield `{shield}`)"
+                      f"; global layer parameters (also stored in the zip): "
+                      f"`{json.dumps(params_to_dict(guide_params))}`")
         write_training_record(result, out_path.with_suffix(".md"), extra)
     return result
 
