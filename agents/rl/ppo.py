@@ -887,9 +887,16 @@ class PPOPolicy:
 
 
 def success_summary(path: str | Path, env_id: str, seeds: Sequence[int]) -> dict[str, Any]:
-    """Load ``path`` and evaluate it on ``seeds`` (with the frame stack its zip records):
-    :func:`rates` plus the seeds."""
-    outcomes = evaluate_model(load_ppo(path), env_id, seeds, meta=read_policy_meta(path))
+    """Load ``path`` and evaluate it on ``seeds`` as its zip records it (frame stack, and for a
+    ``ppo-guided`` model the layer, residual and shield): :func:`rates` plus the seeds."""
+    from agents.rl.guided import GUIDE_MEMBER, read_guide
+
+    with zipfile.ZipFile(path) as archive:
+        guide = read_guide(path) if GUIDE_MEMBER in archive.namelist() else None
+    outcomes = evaluate_model(load_ppo(path), env_id, seeds, meta=read_policy_meta(path),
+                              guide_params=guide.params if guide else None,
+                              residual=guide.residual if guide else False,
+                              shield=guide.shield if guide else None)
     return {"env_id": env_id, "seeds": [int(s) for s in seeds], **rates(outcomes),
             "failures": [{"seed": o.seed, "collision": o.collision} for o in outcomes
                          if not o.success]}

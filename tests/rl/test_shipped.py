@@ -56,7 +56,8 @@ def test_shipped_model_reaches_its_floor(name: str) -> None:
     try:
         measured = {env_id: 100.0 * rates(evaluate_model(
             model, env_id, SEEDS, guide_params=guide.params if guide else None,
-            residual=guide.residual if guide else False, meta=meta))["success_rate"]
+            residual=guide.residual if guide else False, meta=meta,
+            shield=guide.shield if guide else None))["success_rate"]
             for env_id in floors}
     finally:
         torch.set_num_threads(threads)
