@@ -151,14 +151,13 @@ class ModelRunner:
         self.meta = meta
         self.n = int(n)
         self.stack = FrameStack(self.n, size, meta.frame_stack)
-        self.inputs = np.zeros((self.n, size * meta.frame_stack), dtype=np.float32)
         self.started = np.zeros(self.n, dtype=bool)
         self.fresh = np.ones(self.n, dtype=bool)  # the next predict is its episode's first
         self.state: Any = None
 
     def start(self, index: int, observation: np.ndarray) -> None:
         """Episode ``index`` starts at ``observation``: its memory is cleared."""
-        self.inputs[index] = self.stack.reset(index, np.asarray(observation, np.float32))
+        self.stack.reset(index, np.asarray(observation, np.float32))
         self.started[index] = True
         self.fresh[index] = True
 
@@ -166,15 +165,15 @@ class ModelRunner:
         """The next ``observation`` of episode ``index``."""
         if not self.started[index]:
             raise RuntimeError(f"observe: expected start({index}, ...) first, got no episode")
-        self.inputs[index] = self.stack.push(index, np.asarray(observation, np.float32))
+        self.stack.push(index, np.asarray(observation, np.float32))
 
     def act(self, deterministic: bool = True) -> np.ndarray:
         """Actions (n, action size) for every episode's latest observation; advances the
         recurrent state. Episodes not started get an action that is to be ignored."""
         if not self.meta.recurrent:
-            action, _ = self.model.predict(self.inputs, deterministic=deterministic)
+            action, _ = self.model.predict(self.stack.buffer, deterministic=deterministic)
             return np.asarray(action, dtype=np.float32).reshape(self.n, -1)
-        action, self.state = self.model.predict(self.inputs, state=self.state,
+        action, self.state = self.model.predict(self.stack.buffer, state=self.state,
                                                 episode_start=self.fresh.astype(np.float32),
                                                 deterministic=deterministic)
         self.fresh[:] = False

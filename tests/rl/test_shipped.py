@@ -77,3 +77,23 @@ def test_every_shipped_model_acts_through_its_harness_spec(path: Path) -> None:
         if terminated or truncated:
             break
     env.close()
+
+
+def test_success_summary_evaluates_a_guided_zip_with_its_shield() -> None:
+    from agents.rl.ppo import success_summary
+
+    path = MODELS / "ppo_guided.zip"
+    guide = read_guide(path)
+    assert guide.shield is not None
+    seeds = list(range(10_000, 10_006))
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        summary = success_summary(path, "IAPF-Nav-Dynamic-v0", seeds)
+        shielded = rates(evaluate_model(load_ppo(path), "IAPF-Nav-Dynamic-v0", seeds,
+                                        guide_params=guide.params, residual=guide.residual,
+                                        meta=read_policy_meta(path), shield=guide.shield))
+    finally:
+        torch.set_num_threads(threads)
+    assert summary["success_rate"] == shielded["success_rate"]
+    assert summary["mean_steps"] == shielded["mean_steps"]
