@@ -23,13 +23,40 @@ of the pymunk world at each control step and reads back the movers' new velociti
 
 RVO2 is single-threaded here (the wheel is built without OpenMP) and its state is rebuilt from
 the world at every step (positions, velocities, preferred velocities), so the crowd is a pure
-function of the world's state and each mover's goal index: the same scenario gives the same
-crowd, bit for bit, whatever the seed, and a pickled world resumes exactly.
+function of the world's state, each mover's goal index and its window (below): the same
+scenario gives the same crowd, bit for bit, whatever the seed, and a pickled world resumes
+exactly.
+
+Building RVO2's obstacle set is quadratic in its edges (its obstacle k-d tree picks each split
+by counting the edges on either side: one mover among 1,000 static obstacles took 10 s), so:
+
+- RVO2 gets every static obstacle up to ``FULL_BUILD_MAX`` (64) of them: every registered
+  suite (a Crowd map has 6-12), whose crowds are therefore exactly what they always were.
+- Beyond that it gets only those in a *window* around each crowd mover: the circles within
+  ``range + WINDOW_DISTANCE + WINDOW_SLACK`` of where the mover was when the window was drawn,
+  ``range`` being RVO2's own obstacle search radius, ``time_horizon_obst * speed + radius``
+  (``Agent::computeNeighbors`` ignores every edge farther than that from the agent). When a
+  mover has gone ``WINDOW_DISTANCE`` (5 m) from that point, every window is redrawn at the
+  movers' current positions. Until then each mover is within ``WINDOW_DISTANCE`` of its
+  window's centre, so every edge within ``range`` of it belongs to a circle of the window (an
+  edge lies within the polygon's circumscribed radius of its circle's centre): the movers meet
+  exactly the obstacle edges of the full set. The velocities are not always the same bits as
+  with every obstacle built in, only because RVO2's k-d tree, built over other edges, splits
+  some edges at other points (a split edge becomes two collinear ones), which moves its float32
+  answers by a rounding that the walk then carries: two movers over 60 s among 300 obstacles
+  stayed within 2.4e-5 m of their paths with every obstacle (``tests/env/test_crowd.py``).
+  Culling only what a mover cannot reach in a whole episode would not be exact either, for the
+  same reason, and would cull nothing in a small world.
+- A built simulator is kept (:data:`SIMULATOR_CACHE_SIZE` of them, per process) keyed by
+  everything given to it, so a reset, autoreset or unpickle of the same scenario builds nothing.
+  Sharing one is safe: every call of :meth:`Crowd.velocities` sets every agent's state before
+  RVO2's step and reads its answer right after.
 """
 
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from typing import Any
 
 import numpy as np
@@ -43,6 +70,13 @@ OBSTACLE_MARGIN = 0.02  # [m] the polygon circumscribes the circle grown by this
 # 8 of 40 Crowd scenarios with no extra room, and in none with 0.1 m
 ROBOT_SPACE = 0.1
 GUARD_MARGIN = 1e-6  # [m] the float64 guard keeps this gap to every static surface and wall
+FULL_BUILD_MAX = 64  # static obstacles up to which RVO2 gets every one of them (no window)
+WINDOW_DISTANCE = 5.0  # [m] a mover goes this far from its window's centre before it is redrawn
+# [m] beyond RVO2's float32 obstacle range: its squared distances round by far less than this
+WINDOW_SLACK = 0.5
+SIMULATOR_CACHE_SIZE = 4  # built RVO2 simulators kept per process, least recently used dropped
+#: the key of everything given to RVO2 -> the simulator built from it (see the module docstring)
+_SIMULATORS: OrderedDict[tuple[Any, ...], Any] = OrderedDict()
 
 
 def _rvo() -> Any:
@@ -134,28 +168,75 @@ class Crowd:
                                      f"every static obstacle, got an overlap of "
                                      f"{-gaps.min():.3f} m")
         self.goal_index = np.zeros(len(movers), dtype=np.int64)
+        # RVO2's obstacle search radius of each mover (Agent::computeNeighbors)
+        self.obstacle_range = (self.params.time_horizon_obst * np.maximum(self.speeds, 1e-6)
+                               + self.radii)
+        #: where each crowd mover's window was drawn, (W, 2) [m]; None: RVO2 has every obstacle
+        self.window_centers: np.ndarray | None = None
+        if len(self.static) > FULL_BUILD_MAX:
+            self.window_centers = np.array([o.center for o in movers if o.goals],
+                                           dtype=np.float64).reshape(-1, 2)
         self._build()
 
+    def rvo_obstacles(self) -> np.ndarray:
+        """The static circles RVO2 is given now, (K, 3) x, y, radius [m]: every one, or those of
+        the movers' windows (see the module docstring), in the scenario's order."""
+        if self.window_centers is None:
+            return self.static
+        outer = (self.static[:, 2] + OBSTACLE_MARGIN) / math.cos(math.pi / OBSTACLE_SIDES)
+        reach = self.obstacle_range[self.walkers] + WINDOW_DISTANCE + WINDOW_SLACK
+        keep = np.zeros(len(self.static), dtype=bool)
+        for center, radius in zip(self.window_centers, reach, strict=True):
+            keep |= (np.hypot(*(self.static[:, :2] - center).T) <= radius + outer)
+        return self.static[keep]
+
+    def _redraw_windows(self, positions: np.ndarray) -> None:
+        """Redraw every window at the movers' positions if one has left its window's inner
+        ``WINDOW_DISTANCE`` (the obstacles within RVO2's range of it might not all be there)."""
+        if self.window_centers is None or not len(self.window_centers):
+            return
+        here = positions[self.walkers]
+        if np.any(np.hypot(*(here - self.window_centers).T) > WINDOW_DISTANCE):
+            self.window_centers = here.astype(np.float64, copy=True)
+            self._build()
+
     def _build(self) -> None:
+        circles = self.rvo_obstacles()
+        params = self.params
+        agents = [(radius, speed) for radius, speed in zip(self.radii, self.speeds, strict=True)]
+        if params.sees_robot:
+            agents.append((self.robot_radius + ROBOT_SPACE, 1.0))
+        key = (self.dt, self.size, circles.tobytes(), tuple(agents), params)
+        simulator = _SIMULATORS.get(key)
+        if simulator is None:
+            simulator = self._new_simulator(circles, agents)
+            _SIMULATORS[key] = simulator
+            if len(_SIMULATORS) > SIMULATOR_CACHE_SIZE:
+                _SIMULATORS.popitem(last=False)
+        else:
+            _SIMULATORS.move_to_end(key)
+        self._simulator = simulator
+        self.rvo_obstacle_count = len(circles)
+
+    def _new_simulator(self, circles: np.ndarray, agents: list[tuple[float, float]]) -> Any:
+        """An RVO2 simulator with these static circles, the world's walls and these agents
+        (radius, top speed)."""
         pyrvo = _rvo()
         params = self.params
         simulator = pyrvo.RVOSimulator()
         simulator.set_time_step(self.dt)
-        for (x, y, radius) in self.static:
+        for (x, y, radius) in circles:
             simulator.add_obstacle(circle_polygon((float(x), float(y)),
                                                   float(radius) + OBSTACLE_MARGIN))
         width, height = self.size
         # a bounding polygon is listed clockwise (RVO2's convention): agents stay inside
         simulator.add_obstacle([(0.0, 0.0), (0.0, height), (width, height), (width, 0.0)])
         simulator.process_obstacles()
-        agents = [(radius, speed) for radius, speed in zip(self.radii, self.speeds, strict=True)]
-        if params.sees_robot:
-            agents.append((self.robot_radius + ROBOT_SPACE, 1.0))
         for radius, speed in agents:
             simulator.add_agent((0.0, 0.0), params.neighbor_dist, params.max_neighbors,
                                 params.time_horizon, params.time_horizon_obst, float(radius),
                                 float(max(speed, 1e-6)))
-        self._simulator = simulator
+        return simulator
 
     def _preferred(self, index: int, position: np.ndarray) -> np.ndarray:
         """Walk toward the current goal at the mover's speed; advance the goal when reached."""
@@ -180,6 +261,7 @@ class Crowd:
         :param robot_position: the robot's centre [m], seen only with ``sees_robot``.
         :param robot_velocity: the robot's velocity [m/s], seen only with ``sees_robot``.
         """
+        self._redraw_windows(positions)
         simulator = self._simulator
         count = len(self.radii)
         preferred = velocities.copy()
@@ -216,4 +298,8 @@ class Crowd:
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
+        if "window_centers" not in state:  # pickled before windows existed: every obstacle
+            self.window_centers = None
+            self.obstacle_range = (self.params.time_horizon_obst
+                                   * np.maximum(self.speeds, 1e-6) + self.radii)
         self._build()

@@ -224,3 +224,81 @@ def test_a_missing_pyrvo_says_which_extra_to_install(monkeypatch: pytest.MonkeyP
     monkeypatch.setitem(sys.modules, "pyrvo", None)  # makes `import pyrvo` fail
     with pytest.raises(ImportError, match=r"pip install 'iapf-gym\[crowd\]'"):
         Crowd(GENERATORS["crowd"](np.random.default_rng(0)), DT)
+
+
+# -- building RVO2's obstacle set (issue 17: a crowd world built in quadratic time) -----------
+def _spread(count: int, side: float, movers: tuple[Obstacle, ...], seed: int = 0) -> Scenario:
+    """``count`` static obstacles scattered over a ``side`` x ``side`` world, clear of the
+    movers, the start (5, 5) and the goal."""
+    rng = np.random.default_rng(seed)
+    keep_clear = [(5.0, 5.0), (side - 5.0, side - 5.0), *(m.center for m in movers)]
+    obstacles: list[Obstacle] = []
+    while len(obstacles) < count:
+        center = rng.uniform(2.0, side - 2.0, 2)
+        radius = float(rng.uniform(0.3, 1.5))
+        if min(math.dist(center, point) for point in keep_clear) > radius + 1.0:
+            obstacles.append(Obstacle(center=(float(center[0]), float(center[1])), radius=radius))
+    return Scenario(name="spread", size=(side, side), robot_radius=0.2, start=(5.0, 5.0),
+                    goal=(side - 5.0, side - 5.0), obstacles=(*obstacles, *movers))
+
+
+_WALKER = Obstacle(center=(50.0, 50.0), radius=0.3, velocity=(1.0, 0.0),
+                   goals=((75.0, 50.0), (50.0, 75.0), (35.0, 35.0)))
+
+
+@pytest.mark.parametrize("name", ["crowd", "crowd_sees_robot"])
+def test_registered_crowds_give_rvo2_every_static_obstacle(name: str) -> None:
+    """The registered suites keep exactly the crowd they had: no window below FULL_BUILD_MAX."""
+    for seed in range(5):
+        scenario = GENERATORS[name](np.random.default_rng(seed))
+        crowd = Crowd(scenario, DT)
+        assert crowd.window_centers is None
+        assert crowd.rvo_obstacle_count == len(scenario.obstacle_array(moving=False))
+
+
+def test_a_large_world_gives_rvo2_only_the_obstacles_near_its_movers() -> None:
+    """One mover among 3,000 static obstacles in a 1,000 m world: RVO2 (whose obstacle build is
+    quadratic) gets the few within reach, not all 3,000; the count is the work, not seconds."""
+    scenario = _spread(3000, 1000.0, (_WALKER,))
+    crowd = Crowd(scenario, DT)
+    assert crowd.rvo_obstacle_count < 30
+    world = World(scenario, WorldConfig())  # a reset builds the same small set
+    assert world._crowd is not None and world._crowd.rvo_obstacle_count == crowd.rvo_obstacle_count
+
+
+def test_windows_meet_the_obstacles_the_full_set_gives() -> None:
+    """Two movers walking through 300 static obstacles for 60 s, windows redrawn as they go: the
+    same paths as with every obstacle given to RVO2 (to 1e-4 m: the movers meet the same
+    obstacle edges, but RVO2's k-d tree, built over fewer of them, splits some at other points,
+    which moves its float32 answers by a rounding that the walk then carries; 2.4e-5 m here),
+    and never inside a static obstacle."""
+    movers = (_WALKER, Obstacle(center=(50.0, 54.0), radius=0.3, velocity=(-0.8, 0.0),
+                                goals=((25.0, 50.0), (65.0, 30.0))))
+    scenario = _spread(300, 100.0, movers, seed=1)
+    windowed, trajectory = _walk(scenario, 600)
+    assert windowed.window_centers is not None
+    assert windowed.rvo_obstacle_count < 100  # far fewer than the 300
+    import iapf_gym.crowd as crowd_module
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(crowd_module, "FULL_BUILD_MAX", 10**6)
+        full, reference = _walk(scenario, 600)
+    assert full.window_centers is None and full.rvo_obstacle_count == 300
+    assert float(np.abs(trajectory - reference).max()) <= 1e-4
+    assert float(_static_gaps(scenario, trajectory).min()) > 0.0
+    assert math.dist(trajectory[-1][0], trajectory[0][0]) > 5.0  # the windows were redrawn
+
+
+def test_a_windowed_crowd_resumes_exactly_and_shares_its_build() -> None:
+    scenario = _spread(300, 100.0, (_WALKER,), seed=2)
+    world = World(scenario, WorldConfig())
+    assert world._crowd is not None
+    again = World(scenario, WorldConfig())  # a reset of the same scenario builds nothing
+    assert again._crowd is not None and again._crowd._simulator is world._crowd._simulator
+    for _ in range(80):
+        world.step(np.zeros(2))
+    clone = pickle.loads(pickle.dumps(world))
+    for _ in range(80):
+        world.step(np.zeros(2))
+        clone.step(np.zeros(2))
+    assert np.array_equal(world.obstacles(), clone.obstacles())
