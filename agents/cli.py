@@ -246,7 +246,7 @@ def add_render(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
 
 def _train(args: argparse.Namespace) -> int:
     from agents.rl.config import PPOConfig, parse_env_mixture, parse_settings
-    from agents.rl.ppo import train_ppo
+    from agents.rl.train import train_ppo
 
     mixture = parse_env_mixture(args.env or ["IAPF-Nav-v0"])
     config = PPOConfig(guided=args.guided or args.residual or args.shield,

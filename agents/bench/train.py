@@ -31,7 +31,8 @@ def _ppo_steps_per_second(env_id: str, config: PPOConfig, vec_env: str, rollouts
                           seed: int) -> float:
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from agents.rl.ppo import build_model, make_vec_env
+    from agents.rl.envs import make_vec_env
+    from agents.rl.model import build_model
 
     venv: Any = make_vec_env(env_id, config.n_envs, seed, vec_env)
     if config.normalize_reward:

@@ -115,7 +115,7 @@ DEFAULT_ENV_ID = "IAPF-Nav-v0"
 
 # -- policies ---------------------------------------------------------------------------------
 def learned_policy(path: str | Path, recurrent: bool = False) -> Any:
-    """An :class:`agents.rl.ppo.PPOPolicy` for the model at ``path``, loaded once per process:
+    """An :class:`agents.rl.loading.PPOPolicy` for the model at ``path``, loaded once per process:
     a PPO or recurrent PPO, with the frame stack its zip records (:mod:`agents.rl.memory`).
     ``recurrent``: the ``rppo:`` spec, which insists on a recurrent model.
 
@@ -123,13 +123,13 @@ def learned_policy(path: str | Path, recurrent: bool = False) -> Any:
     ``predict`` does not change it, so every episode still starts from the same model.
 
     :raises FileNotFoundError: no file at ``path``.
-    :raises ValueError: the file is not a loadable PPO model (:func:`agents.rl.ppo.load_ppo`).
+    :raises ValueError: the file is not a loadable PPO model (:func:`agents.rl.loading.load_ppo`).
     """
     model_path = Path(path)
     if not model_path.is_file():
         raise FileNotFoundError(f"expected a trained model file, got no file at {model_path}")
+    from agents.rl.loading import PPOPolicy  # torch and stable-baselines3: only for ppo: specs
     from agents.rl.memory import read_policy_meta
-    from agents.rl.ppo import PPOPolicy  # torch and stable-baselines3: only for ppo: specs
 
     stat = model_path.stat()
     model = _cached_model(str(model_path.resolve()), stat.st_size, stat.st_mtime_ns)
@@ -159,11 +159,11 @@ def guided_policy(path: str | Path) -> Any:
 
 @functools.lru_cache(maxsize=8)
 def _cached_model(path: str, size: int, mtime_ns: int) -> Any:
-    """:func:`agents.rl.ppo.load_ppo` once per file version (``size`` and ``mtime_ns`` key the
+    """:func:`agents.rl.loading.load_ppo` once per file version (``size`` and ``mtime_ns`` key the
     cache)."""
     import torch
 
-    from agents.rl.ppo import load_ppo
+    from agents.rl.loading import load_ppo
 
     # the harness runs one observation at a time: on these small networks torch's intra-op
     # threads only add overhead (a recurrent policy took 35 ms a step with 2 threads on the

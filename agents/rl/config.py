@@ -10,7 +10,7 @@ Three disjoint seed ranges, so that no scenario used to judge the model was trai
 - test (``iapf-nav compare``, the tests, the README): ``10_000 .. 10_199``
   (:data:`TEST_SEEDS`, the benchmark's seeds from ``agents.evaluation.compare.BENCHMARK_SEED``);
 - periodic evaluation during training: ``500_000 .. 500_000 + eval_episodes - 1``
-  (:func:`eval_seeds`, :class:`agents.rl.ppo.HeldOutEval`);
+  (:func:`eval_seeds`, :class:`agents.rl.callbacks.HeldOutEval`);
 - training, worker ``i`` of a run seeded ``seed``: ``1_000_000 + 1_000 * seed + i`` at its first
   ``reset`` (:func:`training_seed`).
 
@@ -84,9 +84,9 @@ class PPOConfig:
         Observations are already in [-1, 1] and are not normalised, so the saved model alone
         acts on raw env observations (no statistics file to carry).
     :param goal_features: add the goal's direction (unit vector) and distance to the
-        observation inside the policy (:class:`agents.rl.ppo.GoalFeatures`): the raw goal offset
-        is divided by the world's size, so 0.3 m of goal tolerance is 0.012 in observation
-        units, too small for an MLP to resolve the direction near the goal.
+        observation inside the policy (:class:`agents.rl.features.GoalFeatures`): the raw goal
+        offset is divided by the world's size, so 0.3 m of goal tolerance is 0.012 in
+        observation units, too small for an MLP to resolve the direction near the goal.
     :param world_size: [m] the world size the features extractor assumes to turn the
         observation's goal offset back into metres (the paper's 25 x 20).
     :param torch_threads: torch intra-op threads in the training process. 1: the env workers
@@ -101,10 +101,11 @@ class PPOConfig:
         paid. Training only: every evaluation uses the unmodified env and its reward.
     :param proximity_weight: a per-step penalty ``proximity_weight * (1 - clearance /
         proximity_margin)`` while the clearance (nearest lidar range minus
-        ``robot_radius``) is under ``proximity_margin`` (:class:`agents.rl.ppo.ProximityPenalty`),
-        0 to turn it off. 0.05: about half of a step's progress reward at full speed, so
-        passing an obstacle closely costs something before it costs a collision, without
-        making narrow gaps unattractive. Training only, like ``collision_weight``.
+        ``robot_radius``) is under ``proximity_margin``
+        (:class:`agents.rl.shaping.ProximityPenalty`), 0 to turn it off. 0.05: about half of
+        a step's progress reward at full speed, so passing an obstacle closely costs something
+        before it costs a collision, without making narrow gaps unattractive. Training only,
+        like ``collision_weight``.
     :param proximity_margin: [m] the clearance below which the proximity penalty applies.
     :param robot_radius: [m] the robot's radius (IAPF-Nav's 0.2), subtracted from the lidar
         range to give the clearance.

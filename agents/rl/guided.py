@@ -357,7 +357,7 @@ class GuidedPPOPolicy:
         guide = read_guide(path)
         self.meta = read_policy_meta(path)
         if model is None:
-            from agents.rl.ppo import load_ppo
+            from agents.rl.loading import load_ppo
 
             model = load_ppo(path)
         self.model = model

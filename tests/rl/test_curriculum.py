@@ -14,7 +14,8 @@ import pytest
 import iapf_gym  # noqa: F401  (registers the envs)
 from agents.rl.config import PPOConfig
 from agents.rl.curriculum import Curriculum, SuiteSampler
-from agents.rl.ppo import make_vec_env, train_ppo
+from agents.rl.envs import make_vec_env
+from agents.rl.train import train_ppo
 
 SUITES = ("IAPF-Nav-v0", "IAPF-Nav-Trap-v0")
 MIXTURE = ((SUITES[0], 0.5), (SUITES[1], 0.5))

@@ -27,6 +27,8 @@ from agents.planners.global_layer import GlobalLayer, GlobalLayerParams
 from agents.planners.policy import EpisodeInfo, decode_observation
 from agents.planners.safety import SafetyShield, ShieldParams
 from agents.rl.config import PPOConfig, allocate_envs, mixture_label, parse_env_mixture
+from agents.rl.envs import make_vec_env
+from agents.rl.evaluate import evaluate_model
 from agents.rl.guided import (
     GUIDE_MEMBER,
     GUIDE_SIZE,
@@ -43,8 +45,9 @@ from agents.rl.guided import (
     shielded_action,
     write_guide_meta,
 )
+from agents.rl.loading import load_ppo
 from agents.rl.memory import PolicyMeta, read_policy_meta
-from agents.rl.ppo import evaluate_model, load_ppo, make_vec_env, train_ppo
+from agents.rl.train import train_ppo
 
 ROOT = Path(__file__).resolve().parents[2]
 U_TRAP = ROOT / "tests" / "planners" / "fixtures" / "u_trap.json"

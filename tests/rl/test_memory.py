@@ -29,6 +29,9 @@ from agents.evaluation.harness import (
     run_episode,
 )
 from agents.rl.config import PPOConfig
+from agents.rl.evaluate import evaluate_model
+from agents.rl.features import GoalFeatures
+from agents.rl.loading import PPOPolicy, load_ppo
 from agents.rl.memory import (
     POLICY_MEMBER,
     FrameStack,
@@ -37,7 +40,7 @@ from agents.rl.memory import (
     read_policy_meta,
     write_policy_meta,
 )
-from agents.rl.ppo import GoalFeatures, PPOPolicy, evaluate_model, load_ppo, train_ppo
+from agents.rl.train import train_ppo
 
 ENV_ID = "IAPF-Nav-v0"
 OBS_SIZE = 36  # 4 + 32 lidar beams

@@ -19,17 +19,13 @@ from agents.rl.config import (
     parse_settings,
     training_seed,
 )
+from agents.rl.envs import make_vec_env
+from agents.rl.evaluate import evaluate_model, rates
 from agents.rl.guided import read_guide
+from agents.rl.loading import PPOPolicy, load_ppo
 from agents.rl.memory import PolicyMeta, read_policy_meta
-from agents.rl.ppo import (
-    PPOPolicy,
-    evaluate_model,
-    load_ppo,
-    make_vec_env,
-    rates,
-    read_training_curve,
-    train_ppo,
-)
+from agents.rl.record import read_training_curve
+from agents.rl.train import train_ppo
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED_MODEL = ROOT / "models" / "ppo_iapf_nav.zip"

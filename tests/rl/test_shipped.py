@@ -1,7 +1,7 @@
 """Every shipped learned model loads, acts through its harness spec, and reaches issue 12's
 targets less ten points on 20 of the test seeds (10000-10019) where it meets them (a regression
 floor where it misses by more), through the batched evaluation the training used
-(:func:`agents.rl.ppo.evaluate_model`, its record and memory read from the zip)."""
+(:func:`agents.rl.evaluate.evaluate_model`, its record and memory read from the zip)."""
 
 from __future__ import annotations
 
@@ -15,9 +15,10 @@ pytest.importorskip("stable_baselines3")
 torch = pytest.importorskip("torch")
 
 from agents.evaluation.harness import make_policy, model_spec, shipped_models  # noqa: E402
+from agents.rl.evaluate import evaluate_model, rates  # noqa: E402
 from agents.rl.guided import read_guide  # noqa: E402
+from agents.rl.loading import load_ppo  # noqa: E402
 from agents.rl.memory import read_policy_meta  # noqa: E402
-from agents.rl.ppo import evaluate_model, load_ppo, rates  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 MODELS = ROOT / "models"
@@ -80,7 +81,7 @@ def test_every_shipped_model_acts_through_its_harness_spec(path: Path) -> None:
 
 
 def test_success_summary_evaluates_a_guided_zip_with_its_shield() -> None:
-    from agents.rl.ppo import success_summary
+    from agents.rl.evaluate import success_summary
 
     path = MODELS / "ppo_guided.zip"
     guide = read_guide(path)

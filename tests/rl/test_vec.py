@@ -9,7 +9,10 @@ import pytest
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
 
 from agents.rl.config import PPOConfig
-from agents.rl.ppo import ProximityPenalty, load_ppo, make_vec_env, train_ppo
+from agents.rl.envs import make_vec_env
+from agents.rl.loading import load_ppo
+from agents.rl.shaping import ProximityPenalty
+from agents.rl.train import train_ppo
 from agents.rl.vec import NativeVecEnv, VecProximityPenalty
 from iapf_gym.vector import IAPFNavVectorEnv
 

@@ -1,0 +1,133 @@
+"""The training envs: :func:`make_vec_env` builds ``n_envs`` seeded copies of an env id or a
+mixture of ids (with the learnability curriculum, :mod:`agents.rl.curriculum`) behind
+``VecMonitor``, on the native vector env (:class:`agents.rl.vec.NativeVecEnv`) or on
+``DummyVecEnv`` / ``SubprocVecEnv`` over single envs, with :class:`agents.rl.config.PPOConfig`'s
+reward shaping (:class:`agents.rl.shaping.ProximityPenalty`) and, for a guided policy, the guide
+entries (:class:`agents.rl.guided.GuidedObservation`).
+
+This module imports stable-baselines3 at the top; import it lazily (the ``rl`` extra).
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import gymnasium as gym
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecMonitor
+
+import iapf_gym  # registers the envs; RewardWeights for the training-time shaping
+from agents.planners.global_layer import GlobalLayerParams
+from agents.planners.safety import ShieldParams
+from agents.rl.config import PPOConfig, allocate_envs, training_seed
+from agents.rl.curriculum import Curriculum, SuiteSampler
+from agents.rl.guided import GuidedObservation
+from agents.rl.shaping import ProximityPenalty
+from agents.rl.vec import NativeVecEnv, VecProximityPenalty
+
+__all__ = ["VEC_ENV_KINDS", "EnvSpec", "make_vec_env"]
+
+
+VEC_ENV_KINDS = ("native", "dummy", "subproc")
+#: an env id, or a mixture ``((env_id, weight), ...)`` (:func:`agents.rl.config.parse_env_mixture`)
+EnvSpec = str | Sequence[tuple[str, float]]
+
+
+def _as_mixture(env_id: EnvSpec) -> tuple[tuple[str, float], ...]:
+    if isinstance(env_id, str):
+        return ((env_id, 1.0),)
+    mixture = tuple((str(name), float(weight)) for name, weight in env_id)
+    if not mixture:
+        raise ValueError("env_id: expected an env id or a non-empty mixture, got none")
+    return mixture
+
+
+def _env_factory(env_id: str, config: PPOConfig | None = None,
+                 guide_params: GlobalLayerParams | None = None) -> Callable[[], gym.Env]:
+    """A training env: ``env_id`` with ``config``'s reward shaping (none if ``None``), and the
+    guide entries outermost if ``config.guided`` (layer ``guide_params``)."""
+
+    def make() -> gym.Env:
+        importlib.import_module("iapf_gym")  # a fresh worker process must register the envs
+        if config is None:
+            return gym.make(env_id)
+        env = gym.make(env_id, reward_weights=iapf_gym.RewardWeights(
+            collision=config.collision_weight))
+        if config.proximity_weight > 0:
+            env = ProximityPenalty(env, config.proximity_weight, config.proximity_margin,
+                                   config.robot_radius, config.lidar_scale)
+        if config.guided:
+            env = GuidedObservation(env, guide_params, config.residual,
+                                    ShieldParams() if config.shield else None)
+        return env
+
+    return make
+
+
+def make_vec_env(env_id: EnvSpec, n_envs: int, seed: int, vec_env: str = "native",
+                 config: PPOConfig | None = None,
+                 guide_params: GlobalLayerParams | None = None) -> VecEnv:
+    """``n_envs`` copies of ``env_id`` behind ``VecMonitor``, seeded by the training scheme
+    (env ``i`` first resets with :func:`agents.rl.config.training_seed` ``+ i``).
+
+    ``env_id`` may be a mixture ``((id, weight), ...)``: each id then runs on its weight's
+    share of the ``n_envs`` workers (:func:`agents.rl.config.allocate_envs`); a mixture, and
+    ``config.guided``, need single envs (``vec_env`` dummy or subproc).
+
+    :param vec_env: ``"native"`` (the env's own vector env, one process, batched; IAPF-Nav
+        ids only), ``"dummy"`` (single envs in this process) or ``"subproc"`` (a process per
+        env).
+    :param config: its reward shaping (``collision_weight``, ``proximity_*``) is applied to
+        these training envs; ``None``: the unmodified env. Evaluation never uses it."""
+    if vec_env not in VEC_ENV_KINDS:
+        raise ValueError(f"vec_env: expected one of {list(VEC_ENV_KINDS)}, got {vec_env!r}")
+    if not isinstance(n_envs, int) or isinstance(n_envs, bool) or n_envs < 1:
+        raise ValueError(f"n_envs: expected a positive integer, got {n_envs!r}")
+    mixture = _as_mixture(env_id)
+    unknown = [name for name, _ in mixture if name not in gym.registry]
+    if unknown:
+        raise ValueError(f"env_id: expected registered env ids, got unknown {unknown}")
+    guided = config is not None and config.guided
+    if vec_env == "native" and (len(mixture) > 1 or guided):
+        raise ValueError(f"vec_env: expected 'dummy' or 'subproc' for a mixture of envs or a "
+                         f"guided policy (one env, one global layer per worker), got "
+                         f"{vec_env!r}")
+    venv: VecEnv
+    if vec_env == "native":
+        venv = _native_vec_env(mixture[0][0], n_envs, config)
+    elif config is not None and config.curriculum == "learnability":
+        if len(mixture) < 2:
+            raise ValueError("curriculum: expected a mixture of at least two env ids for "
+                             "'learnability', got one")
+        curriculum = Curriculum([name for name, _ in mixture],
+                                [weight for _, weight in mixture])
+        suite_factories = [_env_factory(name, config, guide_params) for name, _ in mixture]
+        factories = [functools.partial(SuiteSampler, curriculum, suite_factories)
+                     for _ in range(n_envs)]
+        venv = (SubprocVecEnv(factories) if vec_env == "subproc"
+                else DummyVecEnv(factories))  # type: ignore[arg-type]
+    else:
+        factories = [_env_factory(name, config, guide_params)
+                     for name in allocate_envs(mixture, n_envs)]
+        venv = (SubprocVecEnv(factories) if vec_env == "subproc"
+                else DummyVecEnv(factories))  # type: ignore[arg-type]
+    venv.seed(training_seed(seed, 0))  # env i gets training_seed(seed, 0) + i
+    return VecMonitor(venv)
+
+
+def _native_vec_env(env_id: str, n_envs: int, config: PPOConfig | None) -> VecEnv:
+    spec = gym.spec(env_id)
+    if spec.vector_entry_point != "iapf_gym.vector:IAPFNavVectorEnv":
+        raise ValueError(f"vec_env 'native': expected an IAPF-Nav env id (with the native "
+                         f"vector env), got {env_id!r}; use 'dummy' or 'subproc'")
+    kwargs: dict[str, Any] = {}
+    if config is not None:
+        kwargs["reward_weights"] = iapf_gym.RewardWeights(collision=config.collision_weight)
+    venv: VecEnv = NativeVecEnv(gym.make_vec(env_id, num_envs=n_envs,
+                                             vectorization_mode="vector_entry_point", **kwargs))
+    if config is not None and config.proximity_weight > 0:
+        venv = VecProximityPenalty(venv, config.proximity_weight, config.proximity_margin,
+                                   config.robot_radius, config.lidar_scale)
+    return venv

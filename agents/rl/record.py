@@ -1,0 +1,158 @@
+"""The training record: :class:`TrainResult` (what a training run did),
+:func:`write_training_record` (the Markdown record beside the model, with the curve as a table
+and a PNG) and :func:`read_training_curve` (the curve back from a record).
+
+This module imports stable-baselines3 through :mod:`agents.rl.callbacks`; import it lazily (the
+``rl`` extra).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from agents.rl.callbacks import CurriculumLog
+from agents.rl.config import eval_seeds, training_seed
+
+__all__ = ["TrainResult", "read_training_curve", "write_training_record"]
+
+
+@dataclass
+class TrainResult:
+    """What :func:`agents.rl.train.train_ppo` did.
+
+    :param path: the final model.
+    :param best_path: the best model of the periodic evaluation (or ``None``).
+    :param timesteps: env steps trained (less than asked if the wall-clock limit stopped it).
+    :param wall_time_s: training wall time, evaluations included [s].
+    :param curve: the periodic evaluation, one dict per evaluation.
+    :param command: the command line (or call) that reproduces it.
+    :param eval_suites: env ids the periodic evaluation ran (a mixture's suites), each on
+        ``ceil(eval_episodes / eval_suites)`` seeds.
+    """
+
+    path: Path
+    best_path: Path | None
+    env_id: str
+    seed: int
+    n_envs: int
+    vec_env: str
+    timesteps_requested: int
+    timesteps: int
+    wall_time_s: float
+    stopped_by_wall_clock: bool
+    config: dict[str, Any]
+    curve: list[dict[str, float]] = field(default_factory=list)
+    command: str = ""
+    eval_suites: int = 1
+
+    def to_dict(self) -> dict[str, Any]:
+        data = dict(self.__dict__)
+        data["path"] = str(self.path)
+        data["best_path"] = None if self.best_path is None else str(self.best_path)
+        return data
+
+
+def _curriculum_table(log: CurriculumLog, rows: int = 12) -> str:
+    """The curriculum's draw probabilities at about ``rows`` evenly spaced rollouts."""
+    history = log.history
+    picks = sorted({round(i * (len(history) - 1) / max(rows - 1, 1)) for i in range(rows)})
+    names = [suite.removeprefix("IAPF-Nav-").removesuffix("-v0").lower()
+             for suite in log.suites]
+    names = ["paper" if name == "v0" else name for name in names]
+    lines = ["## Curriculum (learnability): draw probability per suite", "",
+             "| timesteps | " + " | ".join(names) + " |",
+             "|---:|" + "---:|" * len(names)]
+    for index in picks:
+        steps, probabilities = history[index]
+        lines.append(f"| {steps:,} | " + " | ".join(f"{p:.2f}" for p in probabilities) + " |")
+    return "\n".join(lines)
+
+
+def write_training_record(result: TrainResult, path: Path, extra: str = "") -> None:
+    """The training record beside the model: command, seed, timesteps, wall time, config and
+    the curve (a table, and a PNG if matplotlib is installed)."""
+    first_train = training_seed(result.seed, 0)
+    first_eval = eval_seeds(1)[0]
+    per_suite = -(-int(result.config["eval_episodes"]) // result.eval_suites)
+    suites = f" of each of the {result.eval_suites} suites" if result.eval_suites > 1 else ""
+    lines = [f"# PPO on {result.env_id}: training record", "",
+             f"- command: `{result.command}`",
+             f"- seed: {result.seed} (training workers first reset with seeds "
+             f"{first_train}..{first_train + result.n_envs - 1}; periodic evaluation on seeds "
+             f"{first_eval}..{first_eval + per_suite - 1}{suites})",
+             f"- timesteps: {result.timesteps:,} (asked {result.timesteps_requested:,}"
+             + ("; stopped by the wall-clock limit" if result.stopped_by_wall_clock else "")
+             + ")",
+             f"- wall time: {result.wall_time_s / 60:.1f} min ({result.n_envs} envs, "
+             f"{result.vec_env}), {result.timesteps / max(result.wall_time_s, 1e-9):,.0f} "
+             f"env-steps/s including evaluations",
+             f"- hyper-parameters: `{json.dumps(result.config)}`", "",
+             "## Training curve (periodic evaluation, deterministic policy)", "",
+             "| timesteps | success rate | collision rate | mean reward | mean steps |",
+             "|---:|---:|---:|---:|---:|"]
+    for point in result.curve:
+        lines.append(f"| {int(point['timesteps']):,} | {point['success_rate']:.2f} | "
+                     f"{point['collision_rate']:.2f} | {point['mean_reward']:.2f} | "
+                     f"{point['mean_steps']:.0f} |")
+    png = path.with_name(path.stem + "_curve.png")
+    if result.curve and _plot_curve(result.curve, png):
+        lines += ["", f"![training curve]({png.name})"]
+    if extra:
+        lines += ["", extra]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def read_training_curve(path: str | Path) -> list[dict[str, float]]:
+    """The training curve table of a record written by :func:`write_training_record`.
+
+    :returns: one dict per row: ``timesteps``, ``success_rate``, ``collision_rate``,
+        ``mean_reward``, ``mean_steps``.
+    :raises ValueError: the file has no such table.
+    """
+    keys = ("timesteps", "success_rate", "collision_rate", "mean_reward", "mean_steps")
+    rows: list[dict[str, float]] = []
+    lines = Path(path).read_text(encoding="utf-8").splitlines()
+    header = "| timesteps | success rate |"
+    if not any(line.startswith(header) for line in lines):
+        raise ValueError(f"{path}: expected a training record with a '{header} ...' table, "
+                         f"got none")
+    inside = False
+    for line in lines:
+        if line.startswith(header):
+            inside = True
+            continue
+        if inside and line.startswith("|---"):
+            continue
+        if inside and line.startswith("|"):
+            cells = [cell.strip().replace(",", "") for cell in line.strip("|").split("|")]
+            rows.append({key: float(cell) for key, cell in zip(keys, cells, strict=True)})
+        elif inside:
+            break
+    return rows
+
+
+def _plot_curve(curve: Sequence[Mapping[str, float]], path: Path) -> bool:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return False
+    steps = [point["timesteps"] for point in curve]
+    figure, axis = plt.subplots(figsize=(6, 3.2), dpi=100)
+    axis.plot(steps, [p["success_rate"] for p in curve], marker="o", label="success")
+    axis.plot(steps, [p["collision_rate"] for p in curve], marker="x", label="collision")
+    axis.set_xlabel("env steps")
+    axis.set_ylabel("rate on held-out seeds")
+    axis.set_ylim(0, 1)
+    axis.grid(alpha=0.3)
+    axis.legend(loc="center right")
+    figure.tight_layout()
+    figure.savefig(path)
+    plt.close(figure)
+    return True

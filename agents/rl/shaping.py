@@ -1,0 +1,42 @@
+"""Training-time reward shaping of a single env: :class:`ProximityPenalty` (the batched form for
+a ``VecEnv`` is :class:`agents.rl.vec.VecProximityPenalty`, by the same formula).
+
+Imports stable-baselines3 through :mod:`agents.rl.vec`; import it lazily (the ``rl`` extra).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents.rl.vec import check_proximity_args, proximity_penalty
+
+__all__ = ["ProximityPenalty"]
+
+
+class ProximityPenalty(gym.Wrapper):
+    """Training-time shaping: subtract ``weight * (1 - clearance / margin)`` from the reward
+    of every step that ends with the clearance under ``margin``.
+
+    The clearance is the nearest lidar range (``observation[4:] * lidar_scale`` [m]) minus
+    ``robot_radius``. The penalty is also reported as ``info["proximity_penalty"]``;
+    ``info["is_success"]`` and ``info["collision"]`` pass through unchanged.
+    """
+
+    def __init__(self, env: gym.Env, weight: float, margin: float = 0.3,
+                 robot_radius: float = 0.2, lidar_scale: float = 5.0) -> None:
+        super().__init__(env)
+        check_proximity_args("ProximityPenalty", weight, margin, lidar_scale)
+        self.weight = float(weight)
+        self.margin = float(margin)
+        self.robot_radius = float(robot_radius)
+        self.lidar_scale = float(lidar_scale)
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        penalty = float(proximity_penalty(float(np.min(observation[4:])), self.weight,
+                                          self.margin, self.robot_radius, self.lidar_scale))
+        info = {**info, "proximity_penalty": penalty}
+        return observation, float(reward) - penalty, terminated, truncated, info
