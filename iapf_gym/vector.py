@@ -23,14 +23,29 @@ Env ``i`` of a vector env reset with ``seed=s`` runs, step for step, the episode
 observation, reward, flag and info value, automatic resets included (tested for every
 registered suite).
 
-Autoreset: ``AutoresetMode.SAME_STEP`` (``metadata["autoreset_mode"]``). An env whose episode
-ends is reset inside the same ``step``: the returned observation and top-level info values are
-its new episode's first, ``info["final_obs"]`` (an object array, ``None`` where no episode
-ended) holds the last observation and ``info["final_info"]`` the last step's info, each with
-its ``_``-prefixed mask, exactly as ``SyncVectorEnv(autoreset_mode=SAME_STEP)`` lays them out.
+Autoreset (``autoreset_mode=``, also as a ``gym.make_vec(..., autoreset_mode=...)`` kwarg;
+recorded in ``metadata["autoreset_mode"]``), each equal step for step, bit for bit, to
+``SyncVectorEnv`` over single envs with the same mode (tested for every registered suite):
+
+- ``NEXT_STEP`` (the default, Gymnasium's own, which its vector wrappers and RLlib assume): the
+  ``step`` that ends an episode returns its last observation; the next ``step`` ignores that
+  env's action and resets it, returning the new episode's first observation and reset info
+  with reward 0 and both flags false.
+- ``SAME_STEP`` (stable-baselines3's convention; :class:`agents.rl.vec.NativeVecEnv` asks for
+  it): an env whose episode ends is reset inside the same ``step``: the returned observation
+  and top-level info values are its new episode's first, ``info["final_obs"]`` (an object
+  array, ``None`` where no episode ended) holds the last observation and ``info["final_info"]``
+  the last step's info, each with its ``_``-prefixed mask.
+- ``DISABLED``: nothing is reset by ``step``; reset the ended envs with
+  ``reset(options={"reset_mask": ended})``. Stepping an env whose episode ended raises.
+
 The reset-only info keys (``scenario``, ``start``, ``goal``, ``max_episode_steps``, ...) appear
 with a mask that is true for the envs that started an episode in that call;
 ``known_obstacles``, whose row count differs between scenarios, is an object array.
+
+Per-env suites: ``scenario`` may be a list of ``num_envs`` sources (generator names or
+scenarios), env ``i`` drawing every episode from its own: one batched vector env over a
+mixture of suites (the training mixtures of :mod:`agents.rl.envs`).
 """
 
 from __future__ import annotations
@@ -52,6 +67,12 @@ from iapf_gym.sensors import Lidar
 from iapf_gym.world import World
 
 PAD_CENTRE = 1e7  # [m] where unused circle slots sit: beyond every lidar range and clearance
+MAX_NUM_ENVS = 1 << 20  # envs per vector env: far above what fits in memory, far below overflow
+#: the obstacle arrays are cut back to what the current scenarios need when they hold more than
+#: this many times as many circle slots (plus a few): one huge scenario does not slow every
+#: later step of every env, and alternating sizes do not reallocate at every reset
+SHRINK_FACTOR = 2
+SHRINK_SLACK = 16
 RAGGED_INFO_KEYS = ("known_obstacles",)  # reset info arrays whose shape varies by scenario
 _VECTOR_OPTIONS = ("scenario", "reset_mask")
 
@@ -69,9 +90,12 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     :param lidar_backend: ``"auto"`` (numba when installed), ``"numba"`` or ``"numpy"``; every
         backend gives the same ranges, bit for bit.
     :param render_mode: ``None`` or ``"rgb_array"`` (:meth:`render` returns one frame per env).
+    :param autoreset_mode: ``AutoresetMode.NEXT_STEP`` (default), ``SAME_STEP`` or
+        ``DISABLED``, or its value as text (``"NextStep"``, ``"SameStep"``, ``"Disabled"``);
+        see the module docstring.
     :param env_kwargs: every argument of :class:`iapf_gym.env.IAPFNavEnv` (``scenario``,
         ``n_beams``, ``max_range``, ``max_speed``, ``dt``, ``physics_dt``, ``reward_weights``),
-        checked by it.
+        checked by it. ``scenario`` may also be a list of ``num_envs`` sources, one per env.
 
     ``reset(seed=..., options=...)``: ``seed`` is ``None``, an int (env ``i`` gets ``seed +
     i``) or a list of ``num_envs`` ints or ``None``; ``options["scenario"]`` pins the scenario
@@ -89,10 +113,13 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None,
                  lidar_backend: str = "auto", render_mode: str | None = None,
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
                  **env_kwargs: Any) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) \
-                or num_envs < 1:
-            raise ValueError(f"num_envs: expected a positive integer, got {num_envs!r}")
+                or not 1 <= num_envs <= MAX_NUM_ENVS:
+            raise ValueError(f"num_envs: expected an integer in [1, {MAX_NUM_ENVS}], got "
+                             f"{num_envs!r}")
+        mode = _autoreset_mode(autoreset_mode)
         if max_episode_steps is not None and (
                 isinstance(max_episode_steps, bool)
                 or not isinstance(max_episode_steps, (int, np.integer)) or max_episode_steps < 1):
@@ -101,14 +128,34 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode: expected one of {self.metadata['render_modes']} or "
                              f"None, got {render_mode!r}")
-        prototype = IAPFNavEnv(**env_kwargs)  # the single env checks every argument
+        sources = env_kwargs.get("scenario")
+        per_env = isinstance(sources, (list, tuple))
+        if per_env and len(sources) != num_envs:
+            raise ValueError(f"scenario: expected one source or a list of num_envs={num_envs}, "
+                             f"got a list of {len(sources)}")
+        if per_env:  # the single env checks every argument, and each distinct source
+            prototypes: dict[int, IAPFNavEnv] = {}
+            for index, source in enumerate(sources):
+                if id(source) not in prototypes:
+                    try:
+                        prototypes[id(source)] = IAPFNavEnv(**{**env_kwargs,
+                                                                "scenario": source})
+                    except ValueError as error:
+                        raise ValueError(f"scenario[{index}]: {error}") from None
+            envs = [prototypes[id(source)] for source in sources]
+        else:
+            envs = [IAPFNavEnv(**env_kwargs)] * int(num_envs)
+        prototype = envs[0]
         self.num_envs = int(num_envs)
+        self.autoreset_mode = mode
+        self.metadata = {**self.metadata, "autoreset_mode": mode}
         self.render_mode = render_mode
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         self.world_config = prototype.world_config
         self.reward_weights = prototype.reward_weights
-        self._generator: str | None = prototype._generator
-        self._fixed_scenario: Scenario | None = prototype._fixed_scenario
+        # each env's scenario source: a generator name, or a fixed scenario
+        self._generators: list[str | None] = [env._generator for env in envs]
+        self._fixed_scenarios: list[Scenario | None] = [env._fixed_scenario for env in envs]
         self.lidar = Lidar(prototype.lidar.config, backend=lidar_backend)
         self.single_observation_space = prototype.observation_space
         self.single_action_space = prototype.action_space
@@ -121,6 +168,7 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._worlds: list[World | None] = [None] * n
         self._scenarios: list[Scenario | None] = [None] * n
         self._started = np.zeros(n, dtype=bool)
+        self._ended = np.zeros(n, dtype=bool)  # episode over, not reset yet (NEXT_STEP, DISABLED)
         # robot and episode state
         self._position = np.zeros((n, 2))
         self._velocity = np.zeros((n, 2))
@@ -145,6 +193,8 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._moving_slots = 0
         self._moving_mask = np.zeros((n, 0), dtype=bool)
         self._moving_velocity = np.zeros((n, 0, 2))
+        self._n_moving = np.zeros(n, dtype=np.int64)  # circles each env's scenario needs
+        self._n_static = np.zeros(n, dtype=np.int64)
         self._observations = np.zeros((n, *self.single_observation_space.shape), np.float32)
         self._ranges = np.zeros((n, self.lidar.config.n_beams))
         self._slot_counts = np.zeros(0, dtype=np.int64)
@@ -209,8 +259,9 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         for index in indices:
             single_options = None if pins[index] is None else {"scenario": pins[index]}
             try:
-                sources[int(index)] = reset_source(single_options, self._generator,
-                                                   self._fixed_scenario, self.world_config)
+                sources[int(index)] = reset_source(single_options, self._generators[index],
+                                                   self._fixed_scenarios[index],
+                                                   self.world_config)
             except ValueError as error:
                 raise type(error)(f"env {index}: {error}") from None
         if seed is not None:
@@ -220,6 +271,8 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 self._rngs[index], self._rng_seeds[index] = seeding.np_random(seeds[index])
             self._start(index, generator, scenario, world)
         self._started |= mask
+        self._ended &= ~mask
+        self._fit_obstacle_arrays()
         observations = self._observe(indices)
         infos = self._start_infos(indices, {})
         return observations.copy(), infos
@@ -227,10 +280,31 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                                                  dict[str, Any]]:
         self._require_started(every=True)
-        commands = self._velocity_commands(actions)
+        commands = self._velocity_commands(actions)  # checked before any state changes
+        mode = self.autoreset_mode
+        resetting = None
+        if self._ended.any():
+            if mode is AutoresetMode.DISABLED:
+                raise RuntimeError(f"step: expected the envs whose episode ended to be reset "
+                                   f"first (autoreset DISABLED), got envs "
+                                   f"{np.flatnonzero(self._ended).tolist()} ended; call "
+                                   f"reset(options={{'reset_mask': ...}})")
+            resetting = np.flatnonzero(self._ended)  # NEXT_STEP: these reset, their actions
+            for index in resetting:                  # ignored
+                self._start(int(index), self._generators[index], self._fixed_scenarios[index],
+                            None)
+            self._fit_obstacle_arrays()
+            self._ended[:] = False
         distance_before = self._distance
-        self._advance(commands)
-        self._elapsed += 1
+        active = None
+        if resetting is not None:
+            active = np.ones(self.num_envs, dtype=bool)
+            active[resetting] = False
+        self._advance(commands, active)
+        if active is None:
+            self._elapsed += 1
+        else:
+            self._elapsed[active] += 1
         position, goal = self._position, self._goal
         distance = episode.goal_distance(position[:, 0], position[:, 1], goal[:, 0], goal[:, 1])
         reached, terminated = episode.outcome(distance, self._goal_tolerance, self._collided)
@@ -243,8 +317,15 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         infos = _with_masks(episode.step_info(
             self._position.copy(), self._velocity.copy(), distance.copy(), reached,
             self._collided.copy(), terms), self.num_envs)
+        if resetting is not None:  # a reset env's step is its reset: reward 0, no flags
+            rewards[resetting] = 0.0
+            terminated[resetting] = False
+            truncated[resetting] = False
+            infos = self._start_infos(resetting, infos)
         done = terminated | truncated
-        if done.any():
+        if mode is not AutoresetMode.SAME_STEP:
+            self._ended = done.copy()
+        elif done.any():
             ended = np.flatnonzero(done)
             final_obs = np.full(self.num_envs, None, dtype=object)
             for index in ended:
@@ -253,7 +334,9 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             infos["final_obs"], infos["_final_obs"] = final_obs, done.copy()
             infos["final_info"], infos["_final_info"] = final_info, done.copy()
             for index in ended:
-                self._start(int(index), self._generator, self._fixed_scenario, None)
+                self._start(int(index), self._generators[index], self._fixed_scenarios[index],
+                            None)
+            self._fit_obstacle_arrays()
             observations = self._observe(ended)
             infos = self._start_infos(ended, infos)
         return observations.copy(), rewards, terminated, truncated, infos
@@ -352,6 +435,7 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         moving = [o for o in scenario.obstacles if o.moving]
         static = world._static
         self._reserve(len(moving), len(static))
+        self._n_moving[index], self._n_static[index] = len(moving), len(static)
         slots = self._moving_slots
         circles = self._circles[index]
         circles[:, 0:2] = PAD_CENTRE
@@ -396,6 +480,20 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         velocity[:, :slots] = self._moving_velocity
         self._circles, self._moving_mask, self._moving_velocity = circles, mask, velocity
         self._moving_slots = new_slots
+
+    def _fit_obstacle_arrays(self) -> None:
+        """Cut the obstacle arrays back to the circles the current scenarios need, when they
+        hold more than :data:`SHRINK_FACTOR` times that (see there); every value is kept."""
+        moving = int(self._n_moving.max(initial=0))  # envs never started need none
+        static = int(self._n_static.max(initial=0))
+        slots, total = self._moving_slots, self._circles.shape[1]
+        if total <= SHRINK_FACTOR * (moving + static) + SHRINK_SLACK:
+            return
+        keep = np.r_[0:moving, slots:slots + static]
+        self._circles = np.ascontiguousarray(self._circles[:, keep])
+        self._moving_mask = np.ascontiguousarray(self._moving_mask[:, :moving])
+        self._moving_velocity = np.ascontiguousarray(self._moving_velocity[:, :moving])
+        self._moving_slots = moving
 
     def _start_infos(self, indices: np.ndarray, infos: dict[str, Any]) -> dict[str, Any]:
         """``infos`` with the first-step values and the reset-only keys of envs ``indices``."""
@@ -443,26 +541,29 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         x, y = episode.velocity_command(array[:, 0], array[:, 1], self.world_config.max_speed)
         return np.column_stack((x, y))
 
-    def _advance(self, commands: np.ndarray) -> None:
-        """One control step of physics for every env (see the module docstring)."""
+    def _advance(self, commands: np.ndarray, active: np.ndarray | None = None) -> None:
+        """One control step of physics for every env (see the module docstring), or for the
+        envs of the bool mask ``active`` (the others stay as they are)."""
         config = self.world_config
         previous = self._command
         robot_speed = np.maximum(np.hypot(previous[:, 0], previous[:, 1]),
                                  np.hypot(commands[:, 0], commands[:, 1]))
         reach = (robot_speed + self._obstacle_speed) * config.control_dt
         needed = reach + config.max_overlap
-        recompute = self._plain & (self._clearance_bound <= needed) & ~self._clearance_exact
+        plain = self._plain if active is None else self._plain & active
+        recompute = plain & (self._clearance_bound <= needed) & ~self._clearance_exact
         if recompute.any():
             rows = np.flatnonzero(recompute)
             self._clearance_bound[rows] = self._clearances(rows)
-        free = self._plain & (self._clearance_bound > needed)
+        free = plain & (self._clearance_bound > needed)
         if free.all():
             self._free_motion(slice(None), commands, reach)
         else:
             rows = np.flatnonzero(free)
             if len(rows):
                 self._free_motion(rows, commands[rows], reach[rows])
-            for index in np.flatnonzero(~free):
+            stepped = ~free if active is None else ~free & active
+            for index in np.flatnonzero(stepped):
                 self._world_step(int(index), commands[index])
 
     def _free_motion(self, rows: slice | np.ndarray, commands: np.ndarray, reach: np.ndarray
@@ -579,6 +680,8 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
     # -- helpers -----------------------------------------------------------------------------
     def _require_started(self, every: bool = False) -> None:
+        if self.closed:
+            raise RuntimeError("the vector env is closed: make a new one")
         if not self._started.any() or (every and not self._started.all()):
             raise RuntimeError("no episode yet: call reset() before step() or render()")
 
@@ -588,6 +691,18 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             raise ValueError(f"index: expected an env index in [0, {self.num_envs - 1}], got "
                              f"{index!r}")
         return int(index)
+
+
+def _autoreset_mode(mode: Any) -> AutoresetMode:
+    """``mode`` as an :class:`AutoresetMode` (the enum or its value, ``"NextStep"``, ...)."""
+    if isinstance(mode, AutoresetMode):
+        return mode
+    try:
+        return AutoresetMode(mode)
+    except ValueError:
+        raise ValueError(f"autoreset_mode: expected one of "
+                         f"{[m.value for m in AutoresetMode]} (or AutoresetMode), got "
+                         f"{mode!r}") from None
 
 
 def _reflect(centres: np.ndarray, velocity: np.ndarray, radii: np.ndarray, sizes: np.ndarray,

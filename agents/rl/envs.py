@@ -16,6 +16,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import gymnasium as gym
+from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecMonitor
 
 import iapf_gym  # registers the envs; RewardWeights for the training-time shaping
@@ -26,6 +27,7 @@ from agents.rl.curriculum import Curriculum, SuiteSampler
 from agents.rl.guided import GuidedObservation
 from agents.rl.shaping import ProximityPenalty
 from agents.rl.vec import NativeVecEnv, VecProximityPenalty
+from iapf_gym.vector import IAPFNavVectorEnv
 
 __all__ = ["VEC_ENV_KINDS", "EnvSpec", "make_vec_env"]
 
@@ -73,8 +75,11 @@ def make_vec_env(env_id: EnvSpec, n_envs: int, seed: int, vec_env: str = "native
     (env ``i`` first resets with :func:`agents.rl.config.training_seed` ``+ i``).
 
     ``env_id`` may be a mixture ``((id, weight), ...)``: each id then runs on its weight's
-    share of the ``n_envs`` workers (:func:`agents.rl.config.allocate_envs`); a mixture, and
-    ``config.guided``, need single envs (``vec_env`` dummy or subproc).
+    share of the ``n_envs`` workers (:func:`agents.rl.config.allocate_envs`), on the native
+    vector env too (one batched env, each env drawing from its own suite: ``scenario`` as a
+    per-env list, :class:`iapf_gym.vector.IAPFNavVectorEnv`). The learnability curriculum,
+    which moves workers between suites episode by episode, and ``config.guided`` need single
+    envs (``vec_env`` dummy or subproc).
 
     :param vec_env: ``"native"`` (the env's own vector env, one process, batched; IAPF-Nav
         ids only), ``"dummy"`` (single envs in this process) or ``"subproc"`` (a process per
@@ -90,13 +95,15 @@ def make_vec_env(env_id: EnvSpec, n_envs: int, seed: int, vec_env: str = "native
     if unknown:
         raise ValueError(f"env_id: expected registered env ids, got unknown {unknown}")
     guided = config is not None and config.guided
-    if vec_env == "native" and (len(mixture) > 1 or guided):
-        raise ValueError(f"vec_env: expected 'dummy' or 'subproc' for a mixture of envs or a "
-                         f"guided policy (one env, one global layer per worker), got "
-                         f"{vec_env!r}")
+    curriculum = config is not None and config.curriculum != "none"
+    if vec_env == "native" and (guided or curriculum):
+        raise ValueError(f"vec_env: expected 'dummy' or 'subproc' for "
+                         f"{'a guided policy' if guided else 'a curriculum'} (one env, "
+                         f"{'one global layer' if guided else 'one suite sampler'} per worker), "
+                         f"got {vec_env!r}")
     venv: VecEnv
     if vec_env == "native":
-        venv = _native_vec_env(mixture[0][0], n_envs, config)
+        venv = _native_vec_env(allocate_envs(mixture, n_envs), config)
     elif config is not None and config.curriculum == "learnability":
         if len(mixture) < 2:
             raise ValueError("curriculum: expected a mixture of at least two env ids for "
@@ -117,16 +124,30 @@ def make_vec_env(env_id: EnvSpec, n_envs: int, seed: int, vec_env: str = "native
     return VecMonitor(venv)
 
 
-def _native_vec_env(env_id: str, n_envs: int, config: PPOConfig | None) -> VecEnv:
-    spec = gym.spec(env_id)
-    if spec.vector_entry_point != "iapf_gym.vector:IAPFNavVectorEnv":
-        raise ValueError(f"vec_env 'native': expected an IAPF-Nav env id (with the native "
-                         f"vector env), got {env_id!r}; use 'dummy' or 'subproc'")
+def _native_vec_env(env_ids: Sequence[str], config: PPOConfig | None) -> VecEnv:
+    """One native vector env (``SAME_STEP``, stable-baselines3's autoreset) with env ``i`` on
+    ``env_ids[i]``'s scenario source; every id must be an IAPF-Nav id with the same
+    arguments but its scenario."""
     kwargs: dict[str, Any] = {}
+    sources = []
+    for env_id in dict.fromkeys(env_ids):
+        spec = gym.spec(env_id)
+        if spec.vector_entry_point != "iapf_gym.vector:IAPFNavVectorEnv":
+            raise ValueError(f"vec_env 'native': expected an IAPF-Nav env id (with the native "
+                             f"vector env), got {env_id!r}; use 'dummy' or 'subproc'")
+        others = {key: value for key, value in spec.kwargs.items() if key != "scenario"}
+        if sources and others != kwargs:
+            raise ValueError(f"vec_env 'native': expected the mixture's ids to differ only in "
+                             f"their scenario, got {env_id!r} with {others}")
+        kwargs = others
+        sources.append(env_id)
+    by_id = {env_id: gym.spec(env_id).kwargs.get("scenario", "paper") for env_id in sources}
+    scenario: Any = by_id[env_ids[0]] if len(by_id) == 1 else [by_id[i] for i in env_ids]
     if config is not None:
         kwargs["reward_weights"] = iapf_gym.RewardWeights(collision=config.collision_weight)
-    venv: VecEnv = NativeVecEnv(gym.make_vec(env_id, num_envs=n_envs,
-                                             vectorization_mode="vector_entry_point", **kwargs))
+    vector = IAPFNavVectorEnv(len(env_ids), autoreset_mode=AutoresetMode.SAME_STEP,
+                              **{**kwargs, "scenario": scenario})
+    venv: VecEnv = NativeVecEnv(vector)
     if config is not None and config.proximity_weight > 0:
         venv = VecProximityPenalty(venv, config.proximity_weight, config.proximity_margin,
                                    config.robot_radius, config.lidar_scale)

@@ -6,8 +6,9 @@ of the new episodes for the envs that finished, with the last observation in
 ``infos[i]["terminal_observation"]`` and ``infos[i]["TimeLimit.truncated"]`` for the
 bootstrap of truncated episodes, and the last step's ``is_success`` and ``collision`` in
 ``infos[i]``; ``seed``, ``set_options``, ``get_attr``, ``set_attr`` and ``env_method`` work.
-The native env resets finished envs in the same step (``AutoresetMode.SAME_STEP``), which is
-stable-baselines3's convention, so the adapter only re-labels its arrays.
+stable-baselines3 expects finished envs reset in the same step, so the adapter needs the native
+env in ``AutoresetMode.SAME_STEP`` (``gym.make_vec(..., autoreset_mode=AutoresetMode.SAME_STEP)``;
+:func:`agents.rl.envs.make_vec_env` asks for it) and only re-labels its arrays.
 
 :class:`VecProximityPenalty` is the training-time proximity shaping of
 :class:`agents.rl.ppo.ProximityPenalty` on a whole batch, by the same
@@ -23,6 +24,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnvIndices,
@@ -59,6 +61,10 @@ class NativeVecEnv(VecEnv):
         if not isinstance(vector_env, IAPFNavVectorEnv):
             raise ValueError(f"vector_env: expected an IAPFNavVectorEnv, got "
                              f"{type(vector_env).__name__}")
+        if vector_env.autoreset_mode is not AutoresetMode.SAME_STEP:
+            raise ValueError(f"vector_env: expected autoreset_mode=AutoresetMode.SAME_STEP "
+                             f"(stable-baselines3 resets finished envs in the same step), got "
+                             f"{vector_env.autoreset_mode}")
         self.vector_env = vector_env  # not "venv": stable-baselines3 unwraps that name
         self.full_infos = bool(full_infos)
         super().__init__(vector_env.num_envs, vector_env.single_observation_space,

@@ -19,6 +19,10 @@ from iapf_gym import ENV_IDS, Obstacle, Scenario
 from iapf_gym.sensors import numba_available
 from iapf_gym.vector import IAPFNavVectorEnv
 
+# these tests compare with single envs reset in the step that ends an episode; the other modes
+# are compared with SyncVectorEnv in test_autoreset.py
+SAME = AutoresetMode.SAME_STEP
+
 TOLERANCE = 1e-9
 SCENARIO = Scenario(name="corridor", size=(12.0, 8.0), robot_radius=0.2, start=(1.0, 4.0),
                     goal=(11.0, 4.0), obstacles=(Obstacle((6.0, 4.0), 0.8),
@@ -135,7 +139,8 @@ def test_every_suite_has_the_native_vector_env() -> None:
 @pytest.mark.parametrize("env_id", SUITES)
 def test_vector_env_runs_the_single_envs_episodes(env_id: str) -> None:
     n_envs, steps, seed = 2, 2000, 7
-    vector = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point")
+    vector = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point",
+                          autoreset_mode=SAME)
     assert isinstance(vector, IAPFNavVectorEnv)
     singles = [gym.make(env_id) for _ in range(n_envs)]
     counts = _compare_runs(vector, singles, _actions(np.random.default_rng(1), steps, n_envs),
@@ -148,13 +153,13 @@ def test_vector_env_runs_the_single_envs_episodes(env_id: str) -> None:
 
 
 def test_fixed_scenario_seed_list_and_pinned_scenarios() -> None:
-    vector = IAPFNavVectorEnv(3, scenario=SCENARIO, n_beams=16, max_range=4.0)
+    vector = IAPFNavVectorEnv(3, scenario=SCENARIO, n_beams=16, max_range=4.0, autoreset_mode=SAME)
     singles = [gym.make("IAPF-Nav-v0", scenario=SCENARIO, n_beams=16, max_range=4.0)
                for _ in range(3)]
     counts = _compare_runs(vector, singles, _actions(np.random.default_rng(2), 300, 3), seed=0)
     assert counts["collisions"] + counts["successes"] > 0
     # per-env pinning: a scenario for env 0, the generator for env 1, a generator name for 2
-    vector = IAPFNavVectorEnv(3, scenario="paper")
+    vector = IAPFNavVectorEnv(3, scenario="paper", autoreset_mode=SAME)
     singles = [gym.make("IAPF-Nav-v0") for _ in range(3)]
     pins = [SCENARIO, None, "dynamic"]
     _compare_runs(vector, singles, _actions(np.random.default_rng(3), 200, 3), seed=20,
@@ -163,7 +168,7 @@ def test_fixed_scenario_seed_list_and_pinned_scenarios() -> None:
 
 
 def test_seed_list_gives_each_env_its_seed() -> None:
-    vector = IAPFNavVectorEnv(3)
+    vector = IAPFNavVectorEnv(3, autoreset_mode=SAME)
     observations, _ = vector.reset(seed=[5, 1, 5])
     assert vector.np_random_seeds == [5, 1, 5]
     np.testing.assert_array_equal(observations[0], observations[2])
@@ -179,7 +184,7 @@ def test_layout_matches_sync_vector_env_same_step() -> None:
     """Masks, dtypes and values of every info key as Gymnasium's own SAME_STEP vector env
     lays them out, and its RecordEpisodeStatistics wrapper reads them the same."""
     n_envs, steps = 3, 1100
-    ours = RecordEpisodeStatistics(IAPFNavVectorEnv(n_envs))
+    ours = RecordEpisodeStatistics(IAPFNavVectorEnv(n_envs, autoreset_mode=SAME))
     sync = RecordEpisodeStatistics(SyncVectorEnv(
         [lambda: gym.make("IAPF-Nav-v0") for _ in range(n_envs)],
         autoreset_mode=AutoresetMode.SAME_STEP))
@@ -242,7 +247,7 @@ def _state(vector: IAPFNavVectorEnv) -> bytes:
     ([[0, 0], [0, 0], [0], [0, 0]], r"actions: expected 4 x 2 numbers|expected shape"),
 ])
 def test_bad_actions_raise_naming_the_env_and_change_nothing(actions: Any, match: str) -> None:
-    vector = IAPFNavVectorEnv(4)
+    vector = IAPFNavVectorEnv(4, autoreset_mode=SAME)
     vector.reset(seed=0)
     good = np.full((4, 2), 0.5)
     for _ in range(5):
@@ -256,7 +261,7 @@ def test_bad_actions_raise_naming_the_env_and_change_nothing(actions: Any, match
 
 
 def test_rejected_reset_changes_nothing() -> None:
-    vector = IAPFNavVectorEnv(3)
+    vector = IAPFNavVectorEnv(3, autoreset_mode=SAME)
     vector.reset(seed=0)
     vector.step(np.full((3, 2), 0.3))
     before = _state(vector)
@@ -271,7 +276,7 @@ def test_rejected_reset_changes_nothing() -> None:
 
 
 def test_reset_mask_resets_only_those_envs() -> None:
-    vector = IAPFNavVectorEnv(3)
+    vector = IAPFNavVectorEnv(3, autoreset_mode=SAME)
     first, _ = vector.reset(seed=0)
     moved, *_ = vector.step(np.full((3, 2), 0.8))
     observations, infos = vector.reset(seed=[None, 11, None],
@@ -284,7 +289,7 @@ def test_reset_mask_resets_only_those_envs() -> None:
 
 
 def test_pickled_vector_env_continues_identically() -> None:
-    vector = IAPFNavVectorEnv(3, scenario="dynamic")
+    vector = IAPFNavVectorEnv(3, scenario="dynamic", autoreset_mode=SAME)
     vector.reset(seed=2)
     actions = _actions(np.random.default_rng(5), 400, 3)
     for batch in actions[:150]:
@@ -301,7 +306,7 @@ def test_pickled_vector_env_continues_identically() -> None:
 def test_numpy_and_numba_lidar_backends_give_the_same_episodes() -> None:
     runs = []
     for backend in ("numpy", "numba"):
-        vector = IAPFNavVectorEnv(4, scenario="dynamic", lidar_backend=backend)
+        vector = IAPFNavVectorEnv(4, scenario="dynamic", lidar_backend=backend, autoreset_mode=SAME)
         assert vector.lidar.backend == backend
         observations, _ = vector.reset(seed=4)
         record = [observations]
@@ -313,15 +318,15 @@ def test_numpy_and_numba_lidar_backends_give_the_same_episodes() -> None:
 
 def test_arguments_are_checked_like_the_single_env() -> None:
     with pytest.raises(ValueError, match=r"num_envs"):
-        IAPFNavVectorEnv(0)
+        IAPFNavVectorEnv(0, autoreset_mode=SAME)
     with pytest.raises(ValueError, match=r"n_beams"):
-        IAPFNavVectorEnv(2, n_beams=0)
+        IAPFNavVectorEnv(2, n_beams=0, autoreset_mode=SAME)
     with pytest.raises(ValueError, match=r"render_mode"):
-        IAPFNavVectorEnv(2, render_mode="human")
+        IAPFNavVectorEnv(2, render_mode="human", autoreset_mode=SAME)
     with pytest.raises(ValueError, match=r"backend"):
-        IAPFNavVectorEnv(2, lidar_backend="cuda")
+        IAPFNavVectorEnv(2, lidar_backend="cuda", autoreset_mode=SAME)
     with pytest.raises(RuntimeError, match=r"reset"):
-        IAPFNavVectorEnv(2).step(np.zeros((2, 2)))
+        IAPFNavVectorEnv(2, autoreset_mode=SAME).step(np.zeros((2, 2)))
 
 
 def test_extra_step_limit_truncates_like_a_time_limit() -> None:
@@ -335,7 +340,7 @@ def test_extra_step_limit_truncates_like_a_time_limit() -> None:
 
 
 def test_render_gives_one_frame_per_env() -> None:
-    vector = IAPFNavVectorEnv(2, render_mode="rgb_array")
+    vector = IAPFNavVectorEnv(2, render_mode="rgb_array", autoreset_mode=SAME)
     vector.reset(seed=0)
     frames = vector.render()
     assert frames is not None and len(frames) == 2

@@ -6,6 +6,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
 
 from agents.rl.config import PPOConfig
@@ -15,6 +16,8 @@ from agents.rl.shaping import ProximityPenalty
 from agents.rl.train import train_ppo
 from agents.rl.vec import NativeVecEnv, VecProximityPenalty
 from iapf_gym.vector import IAPFNavVectorEnv
+
+SAME = AutoresetMode.SAME_STEP  # stable-baselines3's autoreset, which NativeVecEnv needs
 
 ENV_ID = "IAPF-Nav-v0"
 TINY = PPOConfig(n_steps=128, batch_size=128, n_epochs=2, eval_freq=10_000, eval_episodes=2)
@@ -26,7 +29,7 @@ def _random_actions(steps: int, n_envs: int, seed: int = 0) -> np.ndarray:
 
 
 def _pair(n_envs: int, seed: int) -> tuple[NativeVecEnv, DummyVecEnv]:
-    native = NativeVecEnv(IAPFNavVectorEnv(n_envs))
+    native = NativeVecEnv(IAPFNavVectorEnv(n_envs, autoreset_mode=SAME))
     dummy = DummyVecEnv([lambda: gym.make(ENV_ID) for _ in range(n_envs)])
     native.seed(seed)
     dummy.seed(seed)
@@ -61,7 +64,7 @@ def test_adapter_steps_like_dummy_vec_env_over_single_envs() -> None:
 
 
 def test_full_infos_hold_every_step_key() -> None:
-    native = NativeVecEnv(IAPFNavVectorEnv(2), full_infos=True)
+    native = NativeVecEnv(IAPFNavVectorEnv(2, autoreset_mode=SAME), full_infos=True)
     native.seed(0)
     native.reset()
     _, _, _, infos = native.step(np.zeros((2, 2), dtype=np.float32))
@@ -74,7 +77,7 @@ def test_full_infos_hold_every_step_key() -> None:
 
 
 def test_vec_env_methods() -> None:
-    native = NativeVecEnv(IAPFNavVectorEnv(3, scenario="dynamic"))
+    native = NativeVecEnv(IAPFNavVectorEnv(3, scenario="dynamic", autoreset_mode=SAME))
     assert native.seed(5) == [5, 6, 7]
     native.reset()
     assert native.get_attr("np_random_seed") == [5, 6, 7]
@@ -96,8 +99,8 @@ def test_vec_env_methods() -> None:
 
 
 def test_vec_monitor_and_vec_normalize_work_on_top() -> None:
-    venv = VecNormalize(VecMonitor(NativeVecEnv(IAPFNavVectorEnv(4))), norm_obs=True,
-                        norm_reward=True)
+    venv = VecNormalize(VecMonitor(NativeVecEnv(IAPFNavVectorEnv(4, autoreset_mode=SAME))),
+                        norm_obs=True, norm_reward=True)
     venv.seed(3)
     observations = venv.reset()
     assert observations.shape == (4, 36) and np.isfinite(observations).all()
@@ -112,7 +115,8 @@ def test_vec_monitor_and_vec_normalize_work_on_top() -> None:
 
 def test_vector_proximity_penalty_equals_the_single_env_wrapper() -> None:
     weight, margin = 0.05, 0.3
-    native = VecProximityPenalty(NativeVecEnv(IAPFNavVectorEnv(2)), weight, margin)
+    native = VecProximityPenalty(NativeVecEnv(IAPFNavVectorEnv(2, autoreset_mode=SAME)),
+                                 weight, margin)
     dummy = DummyVecEnv([lambda: ProximityPenalty(gym.make(ENV_ID), weight, margin)
                          for _ in range(2)])
     native.seed(8)
@@ -153,3 +157,23 @@ def test_ppo_trains_through_the_native_env_reproducibly(tmp_path) -> None:
     actions = [load_ppo(result.path).predict(observations, deterministic=True)[0]
                for result in (first, second)]
     np.testing.assert_array_equal(actions[0], actions[1])
+
+
+def test_native_vec_env_refuses_a_next_step_vector_env() -> None:
+    with pytest.raises(ValueError, match=r"expected autoreset_mode=AutoresetMode.SAME_STEP"):
+        NativeVecEnv(IAPFNavVectorEnv(2))
+
+
+def test_a_mixture_runs_on_one_native_vector_env() -> None:
+    mixture = (("IAPF-Nav-v0", 0.5), ("IAPF-Nav-Trap-v0", 0.25), ("IAPF-Nav-Maze-v0", 0.25))
+    venv = make_vec_env(mixture, 8, seed=0, vec_env="native", config=PPOConfig())
+    venv.reset()
+    names = [scenario.name for scenario in venv.get_attr("scenario")]
+    dummy = make_vec_env(mixture, 8, seed=0, vec_env="dummy")
+    dummy.reset()
+    assert names == [scenario.name for scenario in dummy.get_attr("scenario")]
+    assert len(set(names)) == 3, names
+    for _ in range(3):
+        venv.step(np.zeros((8, 2)))
+    venv.close()
+    dummy.close()
