@@ -75,12 +75,16 @@ def _positive_integer(value: Any, name: str) -> int:
     return int(value)
 
 
-def _checked_seed(seed: Any) -> int | None:
-    """``seed`` as Gymnasium takes it: None or a non-negative int (numpy integers too)."""
+def _checked_seed(seed: Any, name: str = "seed") -> int | None:
+    """``seed`` as Gymnasium takes it: None or a non-negative int (numpy integers too).
+
+    :param name: the field the error names (``"seed[3]"`` for one of a vector env's seeds), so
+        that its message is ``<name>: expected ...`` once, never ``seed[3]: seed: ...``.
+    """
     if seed is None:
         return None
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed: expected None or a non-negative integer, got "
+        raise ValueError(f"{name}: expected None or a non-negative integer, got "
                          f"{type(seed).__name__} {seed!r}")
     return int(seed)
 
@@ -132,8 +136,10 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
     ## Action Space
     ``Box(-1, 1, (2,), float32)``: a velocity command (vx, vy) in units of ``max_speed``.
     Components outside [-1, 1] are clipped, then the speed is capped at ``max_speed``.
-    A NaN or infinite component, a shape other than (2,), or anything but real numbers
-    (complex, bool, strings, objects) raises ``ValueError`` and leaves the episode untouched.
+    A NaN or infinite component, a shape other than (2,), anything but real numbers
+    (complex, bool, strings, objects), or a numpy masked array (its mask would be ignored)
+    raises ``ValueError`` and leaves the episode untouched. After :meth:`close`, ``step`` and
+    ``reset`` raise ``RuntimeError``.
 
     ## Observation Space
     ``Box(float32)`` of shape ``(4 + n_beams,)``:
@@ -253,6 +259,7 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
         self._ranges = np.full(n_beams, float(max_range))
         self._trajectory: list[tuple[float, float]] = []
         self._renderer: Any = None
+        self._closed = False
 
     # -- public read-only views ----------------------------------------------------------
     @property
@@ -290,6 +297,7 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
         # validate everything before touching any state: a rejected reset changes nothing
+        self._require_open("reset")
         seed = _checked_seed(seed)
         source = reset_source(options, self._generator, self._fixed_scenario, self.world_config)
         super().reset(seed=seed)
@@ -310,6 +318,7 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, SupportsFloat, bool, bool,
                                                   dict[str, Any]]:
+        self._require_open("step")
         world = self._require_world()
         command = self._velocity_command(action)
         world.step(command)
@@ -345,11 +354,18 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
             trajectory=self.trajectory)
 
     def close(self) -> None:
+        """Close the renderer; ``step`` and ``reset`` raise ``RuntimeError`` from now on."""
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        self._closed = True
 
     # -- helpers -------------------------------------------------------------------------
+    def _require_open(self, method: str) -> None:
+        if getattr(self, "_closed", False):  # an env pickled before closing existed is open
+            raise RuntimeError(f"{method}: expected an open env, got one that close() has "
+                               f"closed; make a new one")
+
     def _require_world(self) -> World:
         if self._world is None:
             raise RuntimeError("no episode yet: call reset() before step() or render()")
@@ -357,6 +373,9 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _velocity_command(self, action: np.ndarray) -> tuple[float, float]:
         """Validate an action and map it to a velocity [m/s] (clip, scale, cap the speed)."""
+        if np.ma.isMaskedArray(action):
+            raise ValueError("action: expected a plain array, got a numpy masked array (its "
+                             "mask would be ignored); pass action.filled(value) instead")
         try:
             array = np.asarray(action)
         except (TypeError, ValueError):

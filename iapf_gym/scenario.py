@@ -37,8 +37,12 @@ never impossible by rule.
 
 Limits, each a ``ValueError`` naming the field: every side at most ``MAX_WORLD_SIDE``
 (1,000 m), at most ``MAX_OBSTACLES`` (10,000) obstacles, a file of at most ``MAX_FILE_BYTES``
-(16 MiB). Touching is a collision, for walls and obstacles alike: the start and the goal must
-clear every obstacle *and* every wall by more than the robot's radius (a gap of 0 is refused).
+(16 MiB), ``max_steps`` at most ``MAX_STEPS`` (10^9), every obstacle reaching into the world (its
+centre at most its radius outside the rectangle: one far away only breaks the arithmetic), and
+the ORCA parameters within :data:`CROWD_LIMITS`. Touching is a collision, for walls and
+obstacles alike: the start and the goal must clear every obstacle *and* every wall by more than
+the robot's radius plus ``CLEARANCE_TOLERANCE`` (1e-9 m; a gap of 0, or of 2e-16 m that the
+physics rounds to contact, is refused).
 """
 
 from __future__ import annotations
@@ -58,6 +62,17 @@ MAX_OBSTACLES = 10_000  # keeps the lidar, the physics and the reference path pr
 MAX_FILE_BYTES = 16 * 2**20  # a pretty-printed 10,000-obstacle scenario takes about 4 MB
 MIN_EPISODE_STEPS = 1000  # 100 s at dt = 0.1 s: the limit of the paper-sized suites
 EPISODE_DISTANCE_FACTOR = 3.0  # the limit allows 3 x the straight start-goal line at top speed
+MAX_STEPS = 10**9  # a scenario's max_steps: 3 years at dt = 0.1 s, and within every int64
+CLEARANCE_TOLERANCE = 1e-9  # [m] start and goal clear walls and obstacles by more than this gap
+#: the ORCA parameters' ranges, (low, high), low excluded for floats: beyond them RVO2 (float32,
+#: C ints) overflows or fails; a world is at most 1,000 m a side, at most 10,000 obstacles
+CROWD_LIMITS: dict[str, tuple[float, float]] = {
+    "neighbor_dist": (0.0, 2.0 * MAX_WORLD_SIDE),  # [m]
+    "max_neighbors": (1, 10_000),  # MAX_OBSTACLES
+    "time_horizon": (0.0, 1000.0),  # [s]
+    "time_horizon_obst": (0.0, 1000.0),  # [s]
+    "goal_radius": (0.0, MAX_WORLD_SIDE),  # [m]
+}
 
 _SCENARIO_KEYS = {"name", "size", "robot_radius", "start", "goal", "goal_tolerance", "obstacles",
                   "crowd", "max_steps"}
@@ -138,12 +153,18 @@ class CrowdParams:
         object.__setattr__(self, "sees_robot", bool(self.sees_robot))
         for name in ("neighbor_dist", "time_horizon", "time_horizon_obst", "goal_radius"):
             value = _number(getattr(self, name), f"crowd.{name}")
-            if value <= 0.0:
-                raise ValueError(f"crowd.{name}: expected a positive number, got {value}")
+            low, high = CROWD_LIMITS[name]
+            if not low < value <= high:
+                raise ValueError(f"crowd.{name}: expected a number in ({low:g}, {high:g}] "
+                                 f"(CROWD_LIMITS), got {value}")
             object.__setattr__(self, name, value)
         count = self.max_neighbors
         if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
             raise ValueError(f"crowd.max_neighbors: expected a positive integer, got {count!r}")
+        low, high = CROWD_LIMITS["max_neighbors"]
+        if count > high:
+            raise ValueError(f"crowd.max_neighbors: expected an integer in [{low:g}, {high:g}] "
+                             f"(CROWD_LIMITS), got {count}")
         object.__setattr__(self, "max_neighbors", int(count))
 
     def to_dict(self) -> dict[str, Any]:
@@ -275,6 +296,9 @@ class Scenario:
         _check_obstacle_count(len(self.obstacles))
         if self.max_steps is not None:
             set_(self, "max_steps", _count(self.max_steps, "max_steps"))
+            if self.max_steps > MAX_STEPS:
+                raise ValueError(f"max_steps: expected at most MAX_STEPS={MAX_STEPS}, got "
+                                 f"{self.max_steps}")
         if self.crowd is not None and not isinstance(self.crowd, CrowdParams):
             raise ValueError(f"crowd: expected CrowdParams or None, got "
                              f"{type(self.crowd).__name__}")
@@ -290,20 +314,31 @@ class Scenario:
         if self.goal_tolerance <= 0.0:
             raise ValueError(f"goal_tolerance: expected a positive distance, got "
                              f"{self.goal_tolerance}")
+        for index, obstacle in enumerate(self.obstacles):
+            x, y = obstacle.center
+            outside = math.hypot(max(-x, 0.0, x - width), max(-y, 0.0, y - height))
+            if outside > obstacle.radius:
+                raise ValueError(
+                    f"obstacles[{index}].center: expected an obstacle reaching into the {width} "
+                    f"x {height} world (centre at most its radius {obstacle.radius} outside), "
+                    f"got {[x, y]}")
         radius = self.robot_radius
+        # touching is a collision: a gap of 0 (or one the physics rounds to 0) is refused
+        inner = radius + CLEARANCE_TOLERANCE
         for point_name in ("start", "goal"):
             x, y = getattr(self, point_name)
-            # touching is a collision: a gap of 0 to a wall is refused, as to an obstacle
-            if not (radius < x < width - radius and radius < y < height - radius):
+            if not (inner < x < width - inner and inner < y < height - inner):
                 raise ValueError(
-                    f"{point_name}: expected a point more than robot_radius={radius} inside the "
-                    f"{width} x {height} world (clear of every wall), got {[x, y]}")
+                    f"{point_name}: expected a point more than robot_radius={radius} (plus "
+                    f"CLEARANCE_TOLERANCE={CLEARANCE_TOLERANCE} m) inside the {width} x "
+                    f"{height} world (clear of every wall), got {[x, y]}")
             for index, obstacle in enumerate(self.obstacles):
                 gap = math.dist((x, y), obstacle.center) - obstacle.radius - radius
-                if gap <= 0.0:
+                if gap <= CLEARANCE_TOLERANCE:
                     raise ValueError(
                         f"{point_name}: expected a point clear of every obstacle by the robot "
-                        f"radius, got {[x, y]} inside obstacles[{index}] (gap {gap:.3f} m)")
+                        f"radius plus CLEARANCE_TOLERANCE={CLEARANCE_TOLERANCE} m, got {[x, y]} "
+                        f"inside obstacles[{index}] (gap {gap:.3g} m)")
         for index, obstacle in enumerate(self.obstacles):
             r = obstacle.radius
             for number, (x, y) in enumerate(obstacle.goals):

@@ -96,3 +96,40 @@ def test_a_1000_m_world_runs_and_a_larger_one_is_refused() -> None:
     env.step(np.array([1.0, 1.0], np.float32))
     with pytest.raises(ValueError, match="size: expected each side at most"):
         gym.make("IAPF-Nav-v0", scenario={**big, "size": [1001.0, 1000.0]})
+
+
+# -- issue 17, low items ------------------------------------------------------------------------
+def test_a_seed_error_names_its_field_once() -> None:
+    """The message is ``<field>: expected ...``, so a vector env's ``seed[i]`` is not followed by a
+    second ``seed:`` (it read ``seed[0]: seed: expected ...``)."""
+    from iapf_gym.env import _checked_seed
+
+    with pytest.raises(ValueError, match=r"^seed\[2\]: expected None or a non-negative integer, "
+                                         r"got int -1$"):
+        _checked_seed(-1, "seed[2]")
+    env = gym.make("IAPF-Nav-v0")
+    with pytest.raises(ValueError, match=r"^seed: expected None or a non-negative integer"):
+        env.reset(seed=-1)
+
+
+def test_a_masked_action_is_refused_not_unmasked() -> None:
+    env = gym.make("IAPF-Nav-v0")
+    env.reset(seed=0)
+    before = env.unwrapped.trajectory.copy()
+    masked = np.ma.masked_array([1.0, 0.5], mask=[True, False], dtype=np.float32)
+    with pytest.raises(ValueError, match="action: expected a plain array, got a numpy masked "
+                                         "array"):
+        env.step(masked)
+    assert np.array_equal(env.unwrapped.trajectory, before)  # the episode is untouched
+    assert env.unwrapped.elapsed_steps == 0
+
+
+def test_step_and_reset_after_close_raise() -> None:
+    env = gym.make("IAPF-Nav-v0")
+    env.reset(seed=0)
+    env.close()
+    with pytest.raises(RuntimeError, match="step: expected an open env, got one that close"):
+        env.step(np.zeros(2, dtype=np.float32))
+    with pytest.raises(RuntimeError, match="reset: expected an open env"):
+        env.reset(seed=0)
+    env.close()  # closing twice is fine

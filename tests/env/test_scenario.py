@@ -185,9 +185,68 @@ def test_touching_is_refused_for_walls_and_obstacles_alike(point: str) -> None:
                         (touching_obstacle, "clear of every obstacle")):
         with pytest.raises(ValueError, match=f"{point}: expected a point .*{named}"):
             Scenario.from_dict(data)
-    clear = 2.0**-30
+    clear = 2.0**-29  # just above CLEARANCE_TOLERANCE (1e-9 m)
     Scenario.from_dict({**base, point: [radius + clear, 6.0]})
     Scenario.from_dict({**base, point: [10.0 - 0.5 - radius - clear, 10.0]})
+
+
+@pytest.mark.parametrize("point", ["start", "goal"])
+def test_a_gap_within_the_clearance_tolerance_is_refused(point: str) -> None:
+    """A gap of 2e-16 m (or anything up to CLEARANCE_TOLERANCE, 1e-9 m) is contact, not room:
+    it used to pass and collide on the first step."""
+    from iapf_gym.scenario import CLEARANCE_TOLERANCE
+
+    assert CLEARANCE_TOLERANCE == 1e-9
+    radius = 0.25
+    base = {**EXAMPLE, "robot_radius": radius, "start": [2.0, 2.0], "goal": [22.0, 18.0],
+            "obstacles": [{"center": [10.0, 10.0], "radius": 0.5}]}
+    for tiny in (2e-16, 2.0**-40, 2.0**-31):
+        near_obstacle = {**base, point: [10.0 - 0.5 - radius - tiny, 10.0]}
+        near_wall = {**base, point: [radius + tiny, 6.0]}
+        with pytest.raises(ValueError, match=rf"{point}: .*CLEARANCE_TOLERANCE.*obstacles\[0\]"):
+            Scenario.from_dict(near_obstacle)
+        with pytest.raises(ValueError, match=rf"{point}: .*clear of every wall"):
+            Scenario.from_dict(near_wall)
+
+
+@pytest.mark.parametrize("center", [[1e155, 10.0], [-30.0, 10.0], [12.0, -1e300], [27.0, 23.0]])
+def test_an_obstacle_outside_the_world_is_refused_by_index(center: list[float]) -> None:
+    """An obstacle that does not reach into the world (its centre more than its radius outside;
+    at 1e155 m the single env's lidar gave NaN) is refused in one line naming it."""
+    data = {**EXAMPLE, "obstacles": [{"center": [5.0, 5.0], "radius": 0.5},
+                                     {"center": center, "radius": 2.0}]}
+    with pytest.raises(ValueError, match=r"^obstacles\[1\]\.center: expected an obstacle "
+                                         r"reaching into the 25.0 x 20.0 world") as error:
+        Scenario.from_dict(data)
+    assert "\n" not in str(error.value)
+    # a disk across a wall, or touching it from outside, still counts as in the world
+    Scenario.from_dict({**EXAMPLE, "obstacles": [{"center": [-1.5, 5.0], "radius": 2.0},
+                                                 {"center": [27.0, 10.0], "radius": 2.0}]})
+
+
+@pytest.mark.parametrize("steps", [2**63, 2**64, 10**9 + 1])
+def test_max_steps_is_bounded_in_the_schema(steps: int) -> None:
+    from iapf_gym.scenario import MAX_STEPS
+
+    with pytest.raises(ValueError, match=f"max_steps: expected at most MAX_STEPS={MAX_STEPS}"):
+        Scenario.from_dict({**EXAMPLE, "max_steps": steps})
+    assert Scenario.from_dict({**EXAMPLE, "max_steps": MAX_STEPS}).max_steps == MAX_STEPS
+
+
+@pytest.mark.parametrize(("key", "value"), [
+    ("max_neighbors", 2**64), ("max_neighbors", 10_001), ("neighbor_dist", 1e300),
+    ("neighbor_dist", 2001.0), ("time_horizon", 1e39), ("time_horizon_obst", 1e39),
+    ("goal_radius", 1e6)])
+def test_orca_parameters_are_bounded_in_the_schema(key: str, value: float) -> None:
+    """Each ORCA parameter has a documented range (CROWD_LIMITS): max_neighbors 2**64 used to
+    pass the schema and fail inside pyrvo."""
+    from iapf_gym.scenario import CROWD_LIMITS
+
+    with pytest.raises(ValueError, match=rf"^crowd\.{key}: expected .* \(CROWD_LIMITS\)"):
+        Scenario.from_dict({**EXAMPLE, "crowd": {key: value}})
+    high = CROWD_LIMITS[key][1]
+    accepted = Scenario.from_dict({**EXAMPLE, "crowd": {key: high}})
+    assert accepted.crowd is not None and getattr(accepted.crowd, key) == high
 
 
 def test_numpy_scalars_are_accepted_in_every_field() -> None:
