@@ -32,6 +32,7 @@ from iapf_gym.scenario import Scenario
 __all__ = [
     "COLORS",
     "POLICY_STYLES",
+    "POTENTIAL_CHUNK",
     "Panel",
     "draw_episode",
     "draw_moving_trails",
@@ -43,6 +44,7 @@ __all__ = [
     "episode_frames",
     "figure3",
     "policy_label",
+    "potential_grid",
     "require_mp4_writer",
     "save_animation",
     "success_vs_difficulty",
@@ -248,24 +250,52 @@ def draw_plans(ax: Axes, plans: Sequence[np.ndarray]) -> None:
             draw_path(ax, waypoints, label="replans" if index == 1 else None, alpha=0.4)
 
 
-def draw_potential(ax: Axes, scenario: Scenario, cells: int = 200) -> None:
-    """Heat map of the traditional APF potential, eq. (9), on the known map (log-scaled).
+#: (grid point, obstacle) pairs per block of :func:`potential_grid`: the field's temporaries take
+#: about 50 bytes a pair, so a block about 50 MB whatever the obstacle count (all at once, 2,000
+#: obstacles took 4.9 GB and 5,000 a MemoryError)
+POTENTIAL_CHUNK = 1 << 20
 
-    The field is :class:`agents.planners.apf.PotentialField` with its default gains. Repulsive
-    peaks are capped at the attractive bowl's largest value in the world, so that they do not
-    wash out the bowl.
+
+def potential_grid(scenario: Scenario, cells: int = 200) -> np.ndarray:
+    """The traditional APF potential, eq. (9), on the known map, sampled on a grid of ``cells``
+    columns over the world (rows in proportion), (rows, cells), row 0 at y = 0.
+
+    The field is :class:`agents.planners.apf.PotentialField` with its default gains, evaluated
+    in blocks of rows of at most :data:`POTENTIAL_CHUNK` (point, obstacle) pairs: each point's
+    value is computed by itself (its own sum over the obstacles), so the blocks give the same
+    numbers, bit for bit, as one call on the whole grid, in bounded memory.
     """
-    from agents.planners.apf import APFParams, PotentialField, attractive_potential
+    from agents.planners.apf import APFParams, PotentialField
 
-    params = APFParams()
     field = PotentialField(np.asarray(scenario.goal), scenario.known_static_obstacles(),
-                           scenario.robot_radius, params, np.asarray(scenario.size))
+                           scenario.robot_radius, APFParams(), np.asarray(scenario.size))
     width, height = scenario.size
     xs = np.linspace(0.0, width, cells)
     ys = np.linspace(0.0, height, max(2, int(cells * height / width)))
     grid = np.stack(np.meshgrid(xs, ys), axis=-1)
-    bowl = attractive_potential(grid, np.asarray(scenario.goal), params.attraction_gain)
-    values = np.minimum(field.potential(grid), bowl.max())
+    values = np.empty(grid.shape[:-1])
+    per_point = len(field.circles) + 4  # the circles and the four walls
+    rows = max(1, POTENTIAL_CHUNK // (per_point * grid.shape[1]))
+    for begin in range(0, grid.shape[0], rows):
+        values[begin:begin + rows] = field.potential(grid[begin:begin + rows])
+    return values
+
+
+def draw_potential(ax: Axes, scenario: Scenario, cells: int = 200) -> None:
+    """Heat map of the traditional APF potential, eq. (9), on the known map (log-scaled):
+    :func:`potential_grid`.
+
+    Repulsive peaks are capped at the attractive bowl's largest value in the world, so that they
+    do not wash out the bowl.
+    """
+    from agents.planners.apf import APFParams, attractive_potential
+
+    width, height = scenario.size
+    xs = np.linspace(0.0, width, cells)
+    ys = np.linspace(0.0, height, max(2, int(cells * height / width)))
+    grid = np.stack(np.meshgrid(xs, ys), axis=-1)
+    bowl = attractive_potential(grid, np.asarray(scenario.goal), APFParams().attraction_gain)
+    values = np.minimum(potential_grid(scenario, cells), bowl.max())
     ax.imshow(np.log1p(values - values.min()), origin="lower", extent=(0, width, 0, height),
               cmap="viridis", alpha=0.55, zorder=0)
 

@@ -71,3 +71,49 @@ def test_every_policy_has_its_own_style_with_several_models() -> None:
     assert len(styles) == len(policies) and len(set(styles)) == len(policies)
     with pytest.raises(ValueError, match="axes: expected at least one difficulty metric"):
         success_vs_difficulty(records(), axes={})
+
+
+# -- issue 17: render --potential in bounded memory ---------------------------------------------
+def _crowded_map(count: int) -> object:
+    import numpy as np
+
+    from iapf_gym.scenario import Obstacle, Scenario
+
+    rng = np.random.default_rng(3)
+    centers = rng.uniform((1.0, 1.0), (49.0, 39.0), size=(count, 2))
+    keep = (np.hypot(*(centers - (0.6, 0.6)).T) > 0.6) & (np.hypot(*(centers - (49.4, 39.4)).T)
+                                                           > 0.6)
+    return Scenario(name="crowded", size=(50.0, 40.0), robot_radius=0.2, start=(0.6, 0.6),
+                    goal=(49.4, 39.4),
+                    obstacles=tuple(Obstacle(center=(float(x), float(y)), radius=0.05)
+                                    for x, y in centers[keep]))
+
+
+def test_the_potential_is_evaluated_in_bounded_blocks_to_the_same_bits(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """2,000 obstacles took 4.9 GB (one (points, obstacles) block); now blocks of at most
+    POTENTIAL_CHUNK pairs, and the very same numbers as one call on the whole grid."""
+    import numpy as np
+
+    from agents.evaluation import plotting
+    from agents.planners.apf import APFParams, PotentialField
+
+    largest: list[int] = []
+    whole = PotentialField.potential
+
+    def counted(self: PotentialField, points: np.ndarray) -> np.ndarray:
+        largest.append(int(np.prod(np.shape(points)[:-1])) * (len(self.circles) + 4))
+        return whole(self, points)
+
+    monkeypatch.setattr(PotentialField, "potential", counted)
+    plotting.potential_grid(_crowded_map(2000), cells=200)
+    assert len(largest) > 1 and max(largest) <= plotting.POTENTIAL_CHUNK
+    # the same bits as the whole grid at once (small enough here to take whole)
+    scenario = _crowded_map(300)
+    field = PotentialField(np.asarray(scenario.goal), scenario.known_static_obstacles(),
+                           scenario.robot_radius, APFParams(), np.asarray(scenario.size))
+    grid = np.stack(np.meshgrid(np.linspace(0.0, 50.0, 80), np.linspace(0.0, 40.0, 64)), axis=-1)
+    reference = whole(field, grid)
+    for chunk in (1, 5000, 1 << 16, 1 << 30):  # one row per block, several, one block
+        monkeypatch.setattr(plotting, "POTENTIAL_CHUNK", chunk)
+        assert np.array_equal(plotting.potential_grid(scenario, cells=80), reference)
