@@ -170,10 +170,10 @@ def add_evaluate(subparsers: argparse._SubParsersAction) -> None:  # type: ignor
     parser.add_argument("--scenario", action="append", required=True,
                         help="env id, generator name, scenario JSON file or folder (repeatable)")
     parser.add_argument("--episodes", type=_COUNT, default=20,
-                        help="seeds per policy and scenario")
+                        help="seeds per policy and scenario (at most 100,000 episodes in all)")
     parser.add_argument("--seed", type=_SEED, default=0, help="first seed (then seed+1, ...)")
     parser.add_argument("--workers", type=_COUNT, default=None,
-                        help="processes (default: all cores)")
+                        help="processes (default and at most: all cores; --backend ray: any)")
     parser.add_argument("--backend", choices=["local", "ray"], default="local")
     parser.add_argument("--json", default=None, metavar="OUT.json",
                         help="write the records (checked before the first episode; atomic)")

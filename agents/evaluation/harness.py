@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
 import json
 import math
 import time
@@ -64,13 +65,14 @@ import numpy as np
 import iapf_gym
 from agents.evaluation.metrics import min_clearance, path_length, smoothness
 from agents.evaluation.outputs import atomic_write_text, check_output_file
-from agents.evaluation.parallel import check_workers, parallel_map
-from agents.evaluation.reference import reference_length, reference_path
+from agents.evaluation.parallel import check_workers, local_workers, parallel_map
+from agents.evaluation.reference import ReferencePath, reference_path
 from agents.evaluation.stats import Proportion, proportion
 from agents.rl.guided import GUIDE_MEMBER  # a constant: no torch
 from iapf_gym.scenario import Scenario
 
 __all__ = [
+    "MAX_EPISODES",
     "RECORD_KEYS",
     "TABLE_COLUMNS",
     "EpisodeRecord",
@@ -82,6 +84,7 @@ __all__ = [
     "check_seed",
     "evaluate",
     "evaluate_command",
+    "exact_reference",
     "learned_policy",
     "make_policy",
     "make_tasks",
@@ -111,6 +114,9 @@ RECORD_KEYS = (
 )
 SCRIPTED_POLICIES = ("apf", "astar", "iapf", "apf-rw", "dwa", "pursuit", "pursuit-shield")
 DEFAULT_ENV_ID = "IAPF-Nav-v0"
+#: episodes of one run at most (policies x suites x episodes): every task and every result is
+#: held in memory (a result about 2 kB), and 100,000 episodes already take hours to days
+MAX_EPISODES = 100_000
 
 
 # -- policies ---------------------------------------------------------------------------------
@@ -399,12 +405,42 @@ _DIFFICULTY_CACHE: OrderedDict[str, dict[str, Any]] = OrderedDict()
 DIFFICULTY_CACHE_SIZE = 256  # scenarios; a Large one's JSON is about 40 kB
 
 
+#: hash of a reference problem -> its exact shortest path, least recently used first
+_REFERENCE_CACHE: OrderedDict[str, ReferencePath] = OrderedDict()
+REFERENCE_CACHE_SIZE = 256  # problems; a path is a few hundred points
+
+
+def exact_reference(scenario: Scenario, known_only: bool = False) -> ReferencePath:
+    """The exact shortest path (:func:`agents.evaluation.reference.reference_path`) among the
+    static obstacles (the known ones, with ``known_only``) of ``scenario``, solved once per
+    problem and process: a pinned scenario's episodes (every seed, every policy) share one
+    solve, which on a large world is most of an episode's cost (5,000 obstacles in a 1,000 m
+    world: tens of CPU seconds each). The cache, :data:`REFERENCE_CACHE_SIZE` entries, is keyed
+    by a SHA-256 of exactly what the solver reads (start, goal, robot radius, world size and the
+    obstacle circles), so equal keys are equal problems with the same answer.
+    """
+    circles = scenario.obstacle_array(known=True if known_only else None, moving=False)
+    digest = hashlib.sha256()
+    digest.update(np.array([*scenario.start, *scenario.goal, scenario.robot_radius,
+                            *scenario.size], dtype=np.float64).tobytes())
+    digest.update(np.ascontiguousarray(circles, dtype=np.float64).tobytes())
+    key = digest.hexdigest()
+    cached = _REFERENCE_CACHE.get(key)
+    if cached is None:
+        cached = reference_path(scenario.start, scenario.goal, circles, scenario.robot_radius,
+                                scenario.size)
+        _REFERENCE_CACHE[key] = cached
+        if len(_REFERENCE_CACHE) > REFERENCE_CACHE_SIZE:
+            _REFERENCE_CACHE.popitem(last=False)
+    else:
+        _REFERENCE_CACHE.move_to_end(key)
+    return cached
+
+
 def _exact_path(scenario: Scenario, known_only: bool) -> np.ndarray:
     """The exact shortest path among the static (known, with ``known_only``) obstacles; empty
     when the goal is unreachable."""
-    circles = scenario.obstacle_array(known=True if known_only else None, moving=False)
-    return reference_path(scenario.start, scenario.goal, circles, scenario.robot_radius,
-                          scenario.size).points
+    return exact_reference(scenario, known_only).points
 
 
 def scenario_difficulty(scenario: Scenario) -> dict[str, Any]:
@@ -474,7 +510,6 @@ def run_episode(task: EpisodeTask) -> EpisodeResult:
     trajectory = np.asarray(positions)
     steps = len(trajectory) - 1
     success, collision = bool(info["is_success"]), bool(info["collision"])
-    static = scenario.obstacle_array(moving=False)
     record = EpisodeRecord(
         policy=task.policy,
         scenario=scenario.name,
@@ -484,9 +519,7 @@ def run_episode(task: EpisodeTask) -> EpisodeResult:
         timeout=not (success or collision),
         steps=steps,
         path_length=path_length(trajectory),
-        reference_length=reference_length(
-            scenario.start, scenario.goal, static, scenario.robot_radius, scenario.size
-        ),
+        reference_length=exact_reference(scenario).length,  # the length reference_length gives
         time_s=round(steps * dt, 9),
         min_clearance=min_clearance(trajectory, scenario, dt,
                                     np.asarray(movers) if has_movers else None),
@@ -523,12 +556,20 @@ def make_tasks(
     """Every policy on every suite for seeds ``seed, seed + 1, ..., seed + episodes - 1``.
 
     The same seeds serve every policy, so policies meet the same scenarios.
+
+    :raises ValueError: for episodes < 1, a bad seed or policy, no policy, or more than
+        :data:`MAX_EPISODES` episodes in all (checked before any task is built).
     """
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"expected episodes >= 1, got {episodes!r}")
     seed = check_seed(seed)
     if not policies:
         raise ValueError("expected at least one policy, got none")
+    total = len(policies) * len(suites) * episodes
+    if episodes > MAX_EPISODES or total > MAX_EPISODES:
+        raise ValueError(f"expected at most MAX_EPISODES={MAX_EPISODES:,} episodes in all "
+                         f"(policies x suites x episodes), got {len(policies)} x {len(suites)} "
+                         f"x {episodes:,} = {total:,}")
     for spec in policies:
         check_policy_spec(spec)
     return [
@@ -730,6 +771,8 @@ def evaluate_command(
     tasks = make_tasks(policies, suites, episodes, seed)
     if json_path is not None:
         check_output_file(json_path, "--json")
+    # local workers: at most one per core, said in a one-line warning before the first episode
+    workers = local_workers(workers, backend)
     results = evaluate(tasks, workers=workers, backend=backend, progress=progress)
     print(markdown_table(summarize(results)))
     if json_path is not None:

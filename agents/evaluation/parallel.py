@@ -12,12 +12,13 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import sys
 from collections.abc import Callable, Iterable, Iterator
 from typing import TypeVar
 
 from tqdm import tqdm
 
-__all__ = ["BACKENDS", "available_cores", "check_workers", "parallel_map"]
+__all__ = ["BACKENDS", "available_cores", "check_workers", "local_workers", "parallel_map"]
 
 BACKENDS = ("local", "ray")
 #: Threads per worker for BLAS / OpenMP / torch: the parallelism is across workers.
@@ -45,6 +46,27 @@ def check_workers(workers: int | None) -> int | None:
     return workers
 
 
+def local_workers(workers: int | None, backend: str = "local") -> int:
+    """The worker processes to start: ``workers`` (``None``: all cores), at most the cores this
+    process may run on with the local backend, where each worker is a whole interpreter (1,000
+    of them on 2 cores only cost memory); a larger count is cut to the cores with a one-line
+    warning on stderr. The Ray backend's count is its cluster's business and is kept.
+
+    :raises ValueError: for a worker count below 1.
+    """
+    cores = available_cores()
+    if workers is None:
+        return cores
+    workers = check_workers(workers)
+    assert workers is not None
+    if backend == "local" and workers > cores:
+        print(f"warning: {workers} workers asked, {cores} cores available: starting {cores} "
+              f"(local processes are capped at the cores; --backend ray is not)",
+              file=sys.stderr)
+        return cores
+    return workers
+
+
 def _single_threaded() -> None:
     """Worker initialiser: one thread per worker, so W workers use W cores."""
     for name in _THREAD_VARIABLES:
@@ -64,7 +86,8 @@ def parallel_map(
     :param function: a module-level function (it is pickled by reference).
     :param jobs: picklable inputs.
     :param workers: number of worker processes; ``None`` means all available cores. With 1
-        (and the local backend) the jobs run in this process.
+        (and the local backend) the jobs run in this process. Local workers are capped at the
+        cores (:func:`local_workers`, with a warning).
     :param backend: ``"local"`` (``multiprocessing``, spawn) or ``"ray"``
         (``ray.util.multiprocessing.Pool``; connects to ``RAY_ADDRESS`` if set, else starts a
         local Ray instance; needs the ``ray`` extra).
@@ -75,7 +98,7 @@ def parallel_map(
     """
     if backend not in BACKENDS:
         raise ValueError(f"expected backend in {list(BACKENDS)}, got {backend!r}")
-    workers = available_cores() if workers is None else check_workers(workers)
+    workers = local_workers(workers, backend)
     items = list(jobs)
     bar = tqdm(total=len(items), desc=description, disable=not progress, unit="ep")
     try:

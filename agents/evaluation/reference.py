@@ -53,6 +53,19 @@ dense implementation is kept in ``tests/evaluation/reference_oracle.py``: on 40 
 (mixed radii, overlaps, disks across walls, duplicates, grid-aligned ties) the lengths agree to
 1e-12 and the paths point for point.
 
+Bounded cost on large worlds (an ellipse cull, exact): every point ``p`` of a path of length
+``L`` from ``s`` to ``g`` has ``|p - s| + |p - g| <= L``, so the path lies in the ellipse
+``E_L`` with foci ``s`` and ``g``. A disk of centre ``c`` and inflated radius ``rho`` with
+``|c - s| + |c - g| - 2 rho > L`` lies wholly outside ``E_L`` (every point of it has a focal sum
+of at least that). From ``CULL_MIN_DISKS`` (256) disks on, the problem is first solved with only
+the disks that meet ``E_B`` for a bound ``B`` (``1.05 |g - s|`` plus two of the largest radii). If
+its answer ``L'`` is at most ``B``, it is the answer: removing disks cannot lengthen the shortest
+path (``L* >= L'``), and the path found lies in ``E_B``, clear of every removed disk (by a margin),
+so it is a path of the full problem (``L* <= L'``). Otherwise ``B`` grows (to ``1.02 L'``, at
+least doubling its excess over ``|g - s|``) until the answer fits or no disk is left out. The
+length agrees with the uncut solve to rounding (an arc may be cut at fewer tangent points, so
+its pieces sum differently), and below 256 disks nothing changes at all.
+
 Overlapping disks need no special case: their shared interior swallows the tangent points and
 arcs that would cross it. Moving obstacles are not static geometry; callers leave them out.
 
@@ -96,6 +109,9 @@ _SEGMENT_CHUNK = 1 << 16  # prefiltered segments per exact test
 _TEST_CHUNK = 1 << 19  # (segment, disk) distance tests per batch
 _DENSE_TESTS = 1 << 15  # below this many, every segment is tested against every disk
 _MAX_CELLS = 1 << 20  # cells of the disk grid
+CULL_MIN_DISKS = 256  # from this many disks on, the ellipse cull (see the module docstring)
+_CULL_FIRST = 1.05  # the first bound B, over |goal - start|
+_CULL_MARGIN = 1e-6  # [m] per metre of B: removed disks clear E_B by at least this much
 
 FloatArray = NDArray[np.float64]
 
@@ -139,7 +155,8 @@ def reference_length(
     :raises ValueError: on malformed input, or a start or goal that is inside an inflated
         obstacle or outside the shrunk world.
     """
-    return _solve(_problem(start, goal, circles, robot_radius, world_size), want_path=False).length
+    problem = _problem(start, goal, circles, robot_radius, world_size)
+    return _solve_culled(problem, want_path=False).length
 
 
 def reference_path(
@@ -157,7 +174,30 @@ def reference_path(
     if not (np.isfinite(arc_step) and arc_step > 0):
         raise ValueError(f"expected arc_step > 0, got {arc_step!r}")
     problem = _problem(start, goal, circles, robot_radius, world_size)
-    return _solve(problem, want_path=True, arc_step=arc_step)
+    return _solve_culled(problem, want_path=True, arc_step=arc_step)
+
+
+def _solve_culled(problem: _Problem, want_path: bool, arc_step: float = 0.05) -> ReferencePath:
+    """:func:`_solve`, on the disks near the start-goal ellipse first when there are many (the
+    exact cull of the module docstring)."""
+    count = len(problem.radii)
+    straight = float(np.hypot(*(problem.goal - problem.start)))
+    if count < CULL_MIN_DISKS or straight == 0.0:
+        return _solve(problem, want_path, arc_step)
+    focal = (np.hypot(*(problem.centers - problem.start).T)
+             + np.hypot(*(problem.centers - problem.goal).T) - 2.0 * problem.radii)
+    bound = _CULL_FIRST * straight + 2.0 * float(problem.radii.max())
+    while True:
+        keep = focal <= bound + _CULL_MARGIN * (1.0 + bound)
+        if keep.all():
+            return _solve(problem, want_path, arc_step)
+        inner = dataclasses.replace(problem, centers=problem.centers[keep],
+                                    radii=problem.radii[keep])
+        found = _solve(inner, want_path, arc_step)
+        if found.length <= bound:
+            return found
+        grown = straight + 2.0 * (bound - straight)
+        bound = max(grown, 1.02 * found.length) if np.isfinite(found.length) else grown
 
 
 def _as_point(value: ArrayLike, name: str) -> FloatArray:

@@ -374,3 +374,62 @@ def test_a_failed_write_keeps_the_old_json_and_leaves_no_temporary(
         f"iapf-nav evaluate: error: No space left on device ({out})"]
     assert out.read_text() == '{"old": true}\n'
     assert sorted(p.name for p in tmp_path.iterdir()) == ["records.json"]
+
+
+# -- issue 17: no input can take the machine --------------------------------------------------
+def test_evaluate_refuses_more_episodes_than_the_limit_before_building_any(
+        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    """``--episodes 100000000000`` built the whole task list first (2.7 GB, then MemoryError)."""
+    from agents.evaluation import harness
+
+    built: list[object] = []
+    monkeypatch.setattr(harness, "EpisodeTask", lambda *args: built.append(args))
+    status, stdout, stderr = run(["evaluate", "--policy", "apf", "--policy", "iapf", "--scenario",
+                                  "paper", "--episodes", "100000000000", "--no-progress"], capsys)
+    assert status == 2 and stdout == "" and built == []
+    assert stderr == ("iapf-nav evaluate: error: expected at most MAX_EPISODES=100,000 episodes "
+                      "in all (policies x suites x episodes), got 2 x 1 x 100,000,000,000 = "
+                      "200,000,000,000\n")
+    status, _, stderr = run(["evaluate", "--policy", "apf", "--policy", "iapf", "--scenario",
+                             "paper", "--episodes", "50001", "--no-progress"], capsys)
+    assert status == 2 and "MAX_EPISODES=100,000" in stderr and built == []
+
+
+def test_evaluate_caps_local_workers_at_the_cores_with_one_warning(
+        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    """``--workers 1000`` started one interpreter per task; now at most one per core, said in one
+    line. The Ray backend's count is left alone."""
+    from agents.evaluation import harness, parallel
+
+    monkeypatch.setattr(parallel, "available_cores", lambda: 2)
+    asked: list[tuple[int | None, str]] = []
+
+    def fake_evaluate(tasks: object, workers: int | None = None, backend: str = "local",
+                      progress: bool = True) -> list[object]:
+        asked.append((workers, backend))
+        return []
+
+    monkeypatch.setattr(harness, "evaluate", fake_evaluate)
+    monkeypatch.setattr(harness, "markdown_table", lambda summaries: "")
+    status, _, stderr = run(["evaluate", "--policy", "apf", "--scenario", "paper", "--episodes",
+                             "24", "--workers", "1000", "--no-progress"], capsys)
+    assert status == 0 and asked == [(2, "local")]
+    assert stderr == ("warning: 1000 workers asked, 2 cores available: starting 2 (local "
+                      "processes are capped at the cores; --backend ray is not)\n")
+    status, _, stderr = run(["evaluate", "--policy", "apf", "--scenario", "paper", "--episodes",
+                             "2", "--workers", "1000", "--backend", "ray", "--no-progress"],
+                            capsys)
+    assert status == 0 and asked[-1] == (1000, "ray") and stderr == ""
+    status, _, stderr = run(["evaluate", "--policy", "apf", "--scenario", "paper", "--episodes",
+                             "2", "--no-progress"], capsys)  # the default: all cores, no warning
+    assert status == 0 and asked[-1] == (2, "local") and stderr == ""
+
+
+def test_parallel_map_never_starts_more_local_workers_than_cores(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    from agents.evaluation import parallel
+
+    monkeypatch.setattr(parallel, "available_cores", lambda: 1)
+    # capped at 1 core, the jobs run in this process (a lambda could not be pickled to a worker)
+    assert parallel.parallel_map(lambda job: job * 2, [1, 2, 3], workers=50,
+                                 progress=False) == [2, 4, 6]

@@ -450,3 +450,38 @@ def test_rppo_spec_runs_a_recurrent_model_and_refuses_others(tmp_path: Path,
         make_policy("rppo:")
     with pytest.raises(FileNotFoundError, match="expected a trained model file"):
         make_policy(f"rppo:{tmp_path / 'missing.zip'}")
+
+
+# -- issue 17: the exact reference once per scenario ------------------------------------------
+def test_a_pinned_scenarios_reference_is_solved_once_per_run(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Six episodes of one pinned scenario (two policies, three seeds) solved the exact reference
+    seven times; now once (one more for the known map when some obstacles are unknown), with the
+    same lengths as solving it every time."""
+    from agents.evaluation import harness
+    from agents.evaluation.reference import reference_length
+
+    scenario = Scenario.from_dict({
+        "name": "pinned", "size": [20.0, 12.0], "robot_radius": 0.2, "start": [2.0, 6.0],
+        "goal": [18.0, 6.0], "obstacles": [{"center": [10.0, 6.0], "radius": 1.5},
+                                           {"center": [14.0, 8.0], "radius": 0.5,
+                                            "known": False}]})
+    path = tmp_path / "pinned.json"
+    scenario.save(path)
+    monkeypatch.setattr(harness, "_REFERENCE_CACHE", type(harness._REFERENCE_CACHE)())
+    monkeypatch.setattr(harness, "_DIFFICULTY_CACHE", type(harness._DIFFICULTY_CACHE)())
+    solves: list[int] = []
+    solve = harness.reference_path
+
+    def counted(*args: object, **kwargs: object) -> object:
+        solves.append(len(args[2]))  # type: ignore[arg-type]
+        return solve(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(harness, "reference_path", counted)
+    tasks = make_tasks(["apf", "astar"], resolve_suite(str(path)), episodes=3)
+    results = evaluate(tasks, workers=1, progress=False)
+    assert len(results) == 6
+    assert sorted(solves) == [1, 2]  # the known map, and every static obstacle: once each
+    expected = reference_length(scenario.start, scenario.goal,
+                                scenario.obstacle_array(moving=False), 0.2, scenario.size)
+    assert {result.record.reference_length for result in results} == {expected}

@@ -505,3 +505,65 @@ def test_a_large_open_world_is_practical() -> None:
     assert cpu < 3.0
     assert np.hypot(*(goal - start)) <= length < np.inf
 
+
+
+# -- issue 17: the ellipse cull on large maps ---------------------------------------------------
+def _wall_map(gap: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[float, float]]:
+    """300 disks: 250 scattered, 50 in a wall across x = 50 that leaves a gap at the top (or
+    none), so the path must detour far outside the first ellipse (or cannot exist)."""
+    rng = np.random.default_rng(5)
+    size = (100.0, 60.0)
+    scattered = np.column_stack([rng.uniform(0.0, 100.0, 250), rng.uniform(0.0, 60.0, 250),
+                                 np.full(250, 0.3)])
+    top = 54.0 if gap else 61.0
+    wall = np.column_stack([np.full(50, 50.0), np.linspace(0.0, top, 50),
+                            np.full(50, 1.0)])
+    start, goal = np.array([10.0, 10.0]), np.array([90.0, 10.0])
+    far = (np.hypot(*(scattered[:, :2] - start).T) > 1.0) & (
+        np.hypot(*(scattered[:, :2] - goal).T) > 1.0)
+    return start, goal, np.concatenate([scattered[far], wall]), size
+
+
+def _uncut(monkeypatch: pytest.MonkeyPatch, function, *args):  # type: ignore[no-untyped-def]
+    with monkeypatch.context() as patch:
+        patch.setattr(reference, "CULL_MIN_DISKS", 10**9)
+        return function(*args)
+
+
+@pytest.mark.parametrize("case", ["open", "crowded", "detour", "walled"])
+def test_the_ellipse_cull_gives_the_uncut_answer_on_fewer_disks(
+        monkeypatch: pytest.MonkeyPatch, case: str) -> None:
+    """Large maps are solved on the disks near the start-goal ellipse first; the answer is the
+    uncut one (to rounding; bit for bit here), a detour outside the first ellipse and an
+    unreachable goal included."""
+    if case == "open":
+        start, goal, circles = uniform_map((100.0, 100.0), 400, 0.5, seed=1, min_gap=40.0,
+                                           max_gap=135.0)
+        size: tuple[float, float] = (100.0, 100.0)
+    elif case == "crowded":
+        start, goal, circles = uniform_map((100.0, 100.0), 1000, 0.5, seed=2, min_gap=20.0,
+                                           max_gap=135.0)
+        size = (100.0, 100.0)
+    else:
+        start, goal, circles, size = _wall_map(gap=case == "detour")
+    assert len(circles) >= reference.CULL_MIN_DISKS
+    solved: list[int] = []
+    solve = reference._solve
+
+    def counted(problem: reference._Problem, *args: object) -> reference.ReferencePath:
+        solved.append(len(problem.radii))
+        return solve(problem, *args)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(reference, "_solve", counted)
+    length = reference_length(start, goal, circles, 0.2, size)
+    path = reference_path(start, goal, circles, 0.2, size)
+    assert solved[0] < len(circles)  # the first solve had fewer disks
+    expected = _uncut(monkeypatch, reference_length, start, goal, circles, 0.2, size)
+    assert solved[-1] == len(circles)  # (the uncut solve, for comparison)
+    if case == "walled":
+        assert length == expected == path.length == float("inf")
+        return
+    assert length == pytest.approx(expected, rel=1e-12) and path.length == length
+    if case == "detour":
+        assert length > 1.3 * float(np.hypot(*(goal - start)))
+    assert_path_is_clear(path.points, circles, 0.2, size, arc_step=0.05)
