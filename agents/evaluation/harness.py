@@ -134,7 +134,7 @@ def learned_policy(path: str | Path, recurrent: bool = False) -> Any:
     model_path = Path(path)
     if not model_path.is_file():
         raise FileNotFoundError(f"expected a trained model file, got no file at {model_path}")
-    from agents.rl.loading import PPOPolicy  # torch and stable-baselines3: only for ppo: specs
+    from agents.rl.loading import PPOPolicy, check_model_fits  # torch and stable-baselines3
     from agents.rl.memory import read_policy_meta
 
     stat = model_path.stat()
@@ -143,6 +143,8 @@ def learned_policy(path: str | Path, recurrent: bool = False) -> Any:
     if recurrent and not meta.recurrent:
         raise ValueError(f"rppo:{model_path}: expected a recurrent PPO model, got a "
                          f"{meta.algo} model (use ppo:PATH)")
+    # the spaces at load (a guided zip, a frame stack the network lacks, another env's model)
+    check_model_fits(model, model_path, meta, spec="rppo" if recurrent else "ppo")
     return PPOPolicy(model, meta)
 
 

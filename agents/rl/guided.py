@@ -61,11 +61,13 @@ __all__ = [
     "GUIDE_CLIP",
     "GUIDE_LAYOUT_VERSION",
     "GUIDE_MEMBER",
+    "GUIDE_PARAM_LIMITS",
     "GUIDE_SIZE",
     "Guide",
     "GuideMeta",
     "GuidedObservation",
     "GuidedPPOPolicy",
+    "check_guide_params",
     "guide_space",
     "params_from_dict",
     "params_to_dict",
@@ -112,6 +114,44 @@ def params_from_dict(data: Mapping[str, Any]) -> GlobalLayerParams:
     return GlobalLayerParams(**values)
 
 
+#: the range a stored layer parameter must lie in (``(low, high)``, inclusive; every one is
+#: also finite and as ``GlobalLayerParams`` requires): wide enough for any layer that plans in
+#: an IAPF-Nav world, narrow enough to refuse nonsense (a ``lookahead`` of 1e300 m or a
+#: ``resolution`` of 1e6 m loaded silently and gave 0% success). Units as in
+#: :class:`agents.planners.global_layer.GlobalLayerParams`.
+GUIDE_PARAM_LIMITS: dict[str, tuple[float, float]] = {
+    "resolution": (0.01, 1.0),  # [m] a cell; the robot's diameter is 0.4 m
+    "lookahead": (0.05, 10.0),  # [m]
+    "replan_interval": (0.01, 3600.0),  # [s]
+    "stall_window": (0.01, 3600.0),  # [s]
+    "stall_distance": (0.0, 10.0),  # [m]
+    "retry_interval": (0.01, 3600.0),  # [s]
+    "max_retries": (0, 100_000),
+    "review_interval": (0.01, 3600.0),  # [s]
+    "switch_margin": (0.0, 1000.0),  # [m]
+    "cost_model.lethal_tolerance": (0.0, 1.0),  # [m]
+    "cost_model.inflation_distance": (0.001, 10.0),  # [m]
+    "cost_model.inflation_gain": (0.0, 1000.0),
+    "cost_model.decay_length": (0.001, 10.0),  # [m]
+}
+
+
+def check_guide_params(params: GlobalLayerParams) -> None:
+    """Every parameter within :data:`GUIDE_PARAM_LIMITS`.
+
+    :raises ValueError: the first one outside, named, with its range.
+    """
+    for name, (low, high) in GUIDE_PARAM_LIMITS.items():
+        owner: Any = params
+        for part in name.split("."):
+            owner = getattr(owner, part)
+        value = owner
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+                math.isfinite(value) and low <= value <= high):
+            raise ValueError(f"global layer params: {name}: expected a number in [{low:g}, "
+                             f"{high:g}], got {value!r}")
+
+
 @dataclasses.dataclass(frozen=True)
 class GuideMeta:
     """What a ``ppo-guided`` zip records: the layer's parameters and the action form."""
@@ -146,40 +186,64 @@ def read_guide(path: str | Path) -> GuideMeta:
     the zip predates it).
 
     :raises FileNotFoundError: no file at ``path``.
-    :raises ValueError: not a zip, no :data:`GUIDE_MEMBER` (a plain PPO model), another
-        layout version, or a malformed ``residual`` or ``shield`` record.
+    :raises ValueError: naming the file and the member, on one line: not a zip, no
+        :data:`GUIDE_MEMBER` (a plain PPO model), a damaged or oversized member
+        (:func:`agents.rl.memory.read_member`), not a JSON object, another layout version,
+        missing or malformed ``global_layer_params`` (parameters outside
+        :data:`GUIDE_PARAM_LIMITS` included), or a malformed ``residual`` or ``shield``.
     """
+    from agents.rl.memory import read_member, short_repr
+
     model_path = Path(path)
     if not model_path.is_file():
         raise FileNotFoundError(f"expected a ppo-guided model file, got no file at {model_path}")
     if not zipfile.is_zipfile(model_path):
         raise ValueError(f"expected a ppo-guided model zip at {model_path}, got a file that is "
                          f"not a zip archive")
-    with zipfile.ZipFile(model_path) as archive:
-        if GUIDE_MEMBER not in archive.namelist():
-            raise ValueError(f"expected a ppo-guided model (zip member {GUIDE_MEMBER}) at "
-                             f"{model_path}, got a zip without it (a plain PPO model: use "
-                             f"ppo:PATH)")
-        meta = json.loads(archive.read(GUIDE_MEMBER).decode("utf-8"))
+    text = read_member(model_path, GUIDE_MEMBER)
+    if text is None:
+        raise ValueError(f"expected a ppo-guided model (zip member {GUIDE_MEMBER}) at "
+                         f"{model_path}, got a zip without it (a plain PPO model: use "
+                         f"ppo:PATH)")
+    where = f"{model_path}: {GUIDE_MEMBER}"
+    try:
+        meta = json.loads(text.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as error:
+        raise ValueError(f"{where}: expected a JSON record, got {type(error).__name__}: "
+                         f"{' '.join(str(error).split())}") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{where}: expected a JSON object, got {short_repr(meta)}")
     version = meta.get("layout_version")
     if version != GUIDE_LAYOUT_VERSION or meta.get("guide_size") != GUIDE_SIZE:
-        raise ValueError(f"{model_path}: expected guide layout version {GUIDE_LAYOUT_VERSION} "
-                         f"with {GUIDE_SIZE} entries, got version {version!r} with "
-                         f"{meta.get('guide_size')!r}")
+        raise ValueError(f"{where}: expected guide layout version {GUIDE_LAYOUT_VERSION} "
+                         f"with {GUIDE_SIZE} entries, got version {short_repr(version)} with "
+                         f"{short_repr(meta.get('guide_size'))}")
     residual = meta.get("residual", False)
     if not isinstance(residual, bool):
-        raise ValueError(f"{model_path}: {GUIDE_MEMBER}: expected 'residual' true or false, got "
-                         f"{residual!r}")
+        raise ValueError(f"{where}: expected 'residual' true or false, got "
+                         f"{short_repr(residual)}")
     shield = meta.get("shield")
     if shield is not None:
         if not isinstance(shield, dict) or set(shield) != {"clearance", "time", "range"}:
-            raise ValueError(f"{model_path}: {GUIDE_MEMBER}: expected 'shield' null or an object "
-                             f"with clearance, time and range, got {shield!r}")
+            raise ValueError(f"{where}: expected 'shield' null or an object with clearance, "
+                             f"time and range, got {short_repr(shield)}")
         try:
             shield = ShieldParams(**shield)
         except ValueError as error:
-            raise ValueError(f"{model_path}: {GUIDE_MEMBER}: {error}") from None
-    return GuideMeta(params_from_dict(meta["global_layer_params"]), residual, shield)
+            raise ValueError(f"{where}: {error}") from None
+    if "global_layer_params" not in meta:
+        raise ValueError(f"{where}: expected 'global_layer_params' (the global layer's "
+                         f"parameters), got none")
+    data = meta["global_layer_params"]
+    if not isinstance(data, dict):
+        raise ValueError(f"{where}: global_layer_params: expected an object, got "
+                         f"{short_repr(data)}")
+    try:
+        params = params_from_dict(data)
+        check_guide_params(params)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{where}: {' '.join(str(error).split())}") from None
+    return GuideMeta(params, residual, shield)
 
 
 def read_guide_meta(path: str | Path) -> GlobalLayerParams:
@@ -352,14 +416,14 @@ class GuidedPPOPolicy:
     """
 
     def __init__(self, path: str | Path, model: Any = None) -> None:
+        from agents.rl.loading import check_model_fits, load_ppo
         from agents.rl.memory import EpisodeRunner, read_policy_meta
 
         guide = read_guide(path)
         self.meta = read_policy_meta(path)
         if model is None:
-            from agents.rl.loading import load_ppo
-
             model = load_ppo(path)
+        check_model_fits(model, path, self.meta, guided=True)
         self.model = model
         self.residual = guide.residual
         self.guide = Guide(guide.params)

@@ -20,7 +20,15 @@ from stable_baselines3 import PPO
 
 from agents.rl.memory import EpisodeRunner, PolicyMeta, read_policy_meta, single_observation
 
-__all__ = ["PPOPolicy", "load_ppo"]
+__all__ = ["MAX_DATA_BYTES", "MAX_ZIP_BYTES", "PPOPolicy", "check_model_fits",
+           "env_observation_size", "load_ppo"]
+
+#: the most a model zip may inflate to in all, and its ``data`` member (stable-baselines3's
+#: JSON of the model's settings, read whole by ``PPO.load``): the shipped models are under
+#: 1 MB in all and 30 kB of ``data``; a zip above either is refused before ``PPO.load`` reads it
+#: (a zip bomb would otherwise take the machine's memory)
+MAX_ZIP_BYTES = 1 << 30
+MAX_DATA_BYTES = 64 << 20
 
 
 def load_ppo(path: str | Path) -> Any:
@@ -37,6 +45,7 @@ def load_ppo(path: str | Path) -> Any:
     if not zipfile.is_zipfile(model_path):
         raise ValueError(f"expected a stable-baselines3 PPO model zip at {model_path}, got a "
                          f"file that is not a zip archive ({model_path.stat().st_size} bytes)")
+    _check_sizes(model_path)
     meta = read_policy_meta(model_path)
     algo: Any = PPO
     if meta.recurrent:
@@ -46,8 +55,80 @@ def load_ppo(path: str | Path) -> Any:
     try:
         return algo.load(model_path, device="cpu")
     except Exception as error:  # a damaged zip fails in many ways
+        message = " ".join(str(error).split())
+        if len(message) > 200:
+            message = message[:200] + "..."
         raise ValueError(f"expected a stable-baselines3 PPO model at {model_path}, got one "
-                         f"that does not load ({type(error).__name__}: {error})") from None
+                         f"that does not load ({type(error).__name__}: {message})") from None
+
+
+def _check_sizes(model_path: Path) -> None:
+    """Refuse a zip that would inflate to more than :data:`MAX_ZIP_BYTES` in all or whose
+    ``data`` member exceeds :data:`MAX_DATA_BYTES` (declared sizes: ``PPO.load`` then reads
+    no more than that, and zipfile checks each member's size and CRC as it reads)."""
+    try:
+        with zipfile.ZipFile(model_path) as archive:
+            infos = archive.infolist()
+    except (zipfile.BadZipFile, OSError, EOFError) as error:
+        raise ValueError(f"expected a stable-baselines3 PPO model zip at {model_path}, got one "
+                         f"whose index does not read ({type(error).__name__}: {error})") from None
+    total = sum(info.file_size for info in infos)
+    if total > MAX_ZIP_BYTES:
+        raise ValueError(f"expected a model zip that inflates to at most {MAX_ZIP_BYTES:,} "
+                         f"bytes at {model_path}, got one of {total:,} bytes (refused unread)")
+    for info in infos:
+        if info.filename == "data" and info.file_size > MAX_DATA_BYTES:
+            raise ValueError(f"{model_path}: data: expected stable-baselines3's settings of at "
+                             f"most {MAX_DATA_BYTES:,} bytes, got {info.file_size:,} bytes "
+                             f"(refused unread)")
+
+
+def env_observation_size() -> int:
+    """Entries of one IAPF-Nav observation as the harness's envs give it: the 4 of the goal
+    offset and velocity plus the default lidar's beams (36)."""
+    from iapf_gym.episode import OBSERVATION_HEAD
+    from iapf_gym.sensors import LidarConfig
+
+    return OBSERVATION_HEAD + LidarConfig().n_beams
+
+
+def check_model_fits(model: Any, path: str | Path, meta: PolicyMeta, guided: bool = False,
+                     spec: str = "ppo") -> None:
+    """At load, before any episode: the model's observation and action spaces are those of
+    an IAPF-Nav policy with ``meta``'s frame stack (and the guide entries for ``guided``).
+
+    :param spec: the policy spec's prefix, for the message (``ppo``, ``rppo``).
+    :raises ValueError: naming the file, on one line: a ``ppo-guided`` zip under ``ppo:`` (use
+        ``ppo-guided:``), or a model whose observation shape or action shape does not fit (a
+        frame-stack record on an unstacked model, a model of another env).
+    """
+    from agents.rl.guided import GUIDE_MEMBER, GUIDE_SIZE
+
+    model_path = Path(path)
+    if not guided:
+        try:
+            with zipfile.ZipFile(model_path) as archive:
+                has_guide = GUIDE_MEMBER in archive.namelist()
+        except (zipfile.BadZipFile, OSError):
+            has_guide = False
+        if has_guide:
+            raise ValueError(f"{spec}:{model_path}: expected a plain PPO model, got a "
+                             f"ppo-guided model (zip member {GUIDE_MEMBER}): use "
+                             f"ppo-guided:{model_path}")
+    size = env_observation_size() + (GUIDE_SIZE if guided else 0)
+    expected = (size * meta.frame_stack,)
+    shape = tuple(getattr(getattr(model, "observation_space", None), "shape", None) or ())
+    if shape != expected:
+        what = f"{size} entries" + (" (the env's and the guide's)" if guided else "")
+        stack = (f" x the frame stack of {meta.frame_stack} its iapf_policy.json records"
+                 if meta.frame_stack > 1 else "")
+        raise ValueError(f"{model_path}: expected a model of IAPF-Nav's observation ({what}"
+                         f"{stack}: shape {expected}), got a model of observation shape "
+                         f"{shape or None}")
+    action = tuple(getattr(getattr(model, "action_space", None), "shape", None) or ())
+    if action != (2,):
+        raise ValueError(f"{model_path}: expected a model of IAPF-Nav's action (shape (2,)), "
+                         f"got a model of action space {getattr(model, 'action_space', None)}")
 
 
 
@@ -67,6 +148,7 @@ class PPOPolicy:
         if isinstance(model, (str, Path)):
             loaded = load_ppo(model)  # raises for a missing or broken file
             meta = meta or read_policy_meta(model)
+            check_model_fits(loaded, model, meta)
             model = loaded
         self.model = model
         self.meta = meta or PolicyMeta(algo="recurrent_ppo" if _is_recurrent(model) else "ppo")

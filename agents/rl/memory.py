@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,11 +30,13 @@ import numpy as np
 
 __all__ = [
     "ALGOS",
+    "MAX_RECORD_BYTES",
     "POLICY_MEMBER",
     "EpisodeRunner",
     "FrameStack",
     "ModelRunner",
     "PolicyMeta",
+    "read_member",
     "read_policy_meta",
     "single_observation",
     "write_policy_meta",
@@ -42,6 +45,11 @@ __all__ = [
 POLICY_MEMBER = "iapf_policy.json"
 ALGOS = ("ppo", "recurrent_ppo")
 MAX_FRAME_STACK = 64
+#: the most bytes a project record member (``iapf_policy.json``, ``iapf_guided.json``) may
+#: inflate to: a record is a few hundred bytes, so 1 MiB is generous, and a zip bomb (a 2 MB
+#: zip whose member inflates to 1.5 GiB took 3.4 GB of memory) is refused after reading at
+#: most this much
+MAX_RECORD_BYTES = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -77,12 +85,58 @@ def write_policy_meta(path: str | Path, meta: PolicyMeta) -> None:
         members = {name: archive.read(name) for name in archive.namelist()
                    if name != POLICY_MEMBER}
     temporary = model_path.with_name(model_path.name + ".tmp")
-    with zipfile.ZipFile(temporary, "w", zipfile.ZIP_DEFLATED) as archive:
-        for name, data in members.items():
-            archive.writestr(name, data)
-        archive.writestr(POLICY_MEMBER, json.dumps(
-            {"algo": meta.algo, "frame_stack": meta.frame_stack}, indent=2))
-    temporary.replace(model_path)
+    try:
+        with zipfile.ZipFile(temporary, "w", zipfile.ZIP_DEFLATED) as archive:
+            for name, data in members.items():
+                archive.writestr(name, data)
+            archive.writestr(POLICY_MEMBER, json.dumps(
+                {"algo": meta.algo, "frame_stack": meta.frame_stack}, indent=2))
+        temporary.replace(model_path)
+    finally:  # left only by a failure (a full disk): the zip at ``path`` is as it was
+        temporary.unlink(missing_ok=True)
+
+
+def _one_line(error: BaseException) -> str:
+    """``str(error)`` on one line (its whitespace runs collapsed)."""
+    return " ".join(str(error).split())
+
+
+def short_repr(value: Any, limit: int = 80) -> str:
+    """``repr(value)`` cut to about ``limit`` characters (a record may hold 1 MiB)."""
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text):,} characters)"
+
+
+def read_member(path: str | Path, member: str, cap: int = MAX_RECORD_BYTES) -> bytes | None:
+    """The bytes of zip member ``member`` of the file at ``path``, ``None`` if the zip has no
+    such member. At most ``cap + 1`` bytes are inflated: a member larger than ``cap`` (by its
+    declared size or by what it inflates to) is refused.
+
+    :raises ValueError: naming the file and the member: not a readable zip, a damaged member
+        (a CRC error, bad compressed data), or one larger than ``cap`` bytes.
+    """
+    model_path = Path(path)
+    try:
+        with zipfile.ZipFile(model_path) as archive:
+            try:
+                info = archive.getinfo(member)
+            except KeyError:
+                return None
+            if info.file_size > cap:
+                raise ValueError(f"{model_path}: {member}: expected a record of at most {cap:,} "
+                                 f"bytes, got one of {info.file_size:,} bytes (refused unread)")
+            with archive.open(info) as stream:
+                data = stream.read(cap + 1)
+    except ValueError:
+        raise
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, EOFError, RuntimeError,
+            NotImplementedError, zlib.error) as error:
+        raise ValueError(f"{model_path}: expected a model zip with a readable {member}, got "
+                         f"{type(error).__name__}: {_one_line(error)}") from None
+    if len(data) > cap:
+        raise ValueError(f"{model_path}: {member}: expected a record of at most {cap:,} bytes, "
+                         f"got one that inflates to more (refused after {cap + 1:,} bytes)")
+    return data
 
 
 def read_policy_meta(path: str | Path) -> PolicyMeta:
@@ -91,17 +145,17 @@ def read_policy_meta(path: str | Path) -> PolicyMeta:
     :raises ValueError: the zip cannot be read, or the member is malformed (named).
     """
     model_path = Path(path)
+    text = read_member(model_path, POLICY_MEMBER)
+    if text is None:
+        return PolicyMeta()
     try:
-        with zipfile.ZipFile(model_path) as archive:
-            if POLICY_MEMBER not in archive.namelist():
-                return PolicyMeta()
-            data = json.loads(archive.read(POLICY_MEMBER).decode("utf-8"))
-    except (zipfile.BadZipFile, OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        data = json.loads(text.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as error:
         raise ValueError(f"{model_path}: expected a model zip with a readable {POLICY_MEMBER}, "
-                         f"got {type(error).__name__}: {error}") from None
+                         f"got {type(error).__name__}: {_one_line(error)}") from None
     if not isinstance(data, dict) or set(data) - {"algo", "frame_stack"}:
         raise ValueError(f"{model_path}: {POLICY_MEMBER}: expected an object with 'algo' and "
-                         f"'frame_stack', got {data!r}")
+                         f"'frame_stack', got {short_repr(data)}")
     try:
         return PolicyMeta(algo=data.get("algo", "ppo"), frame_stack=data.get("frame_stack", 1))
     except ValueError as error:
