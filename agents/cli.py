@@ -255,15 +255,21 @@ def _train(args: argparse.Namespace) -> int:
                        algo="recurrent_ppo" if args.recurrent else "ppo",
                        curriculum=args.curriculum)
     config = config.replace(**parse_settings(args.set or []))
-    result = train_ppo(
-        env_id=mixture[0][0] if len(mixture) == 1 else mixture, timesteps=args.timesteps,
-        config=config,
-        n_envs=args.n_envs, seed=args.seed,
-        out=Path(args.out), vec_env="dummy" if args.dummy else args.vec,
-        progress_bar=not args.no_progress_bar,
-        tensorboard_log=None if args.tensorboard_log == "" else args.tensorboard_log,
-        evaluate=not args.no_eval, max_wall_s=args.max_wall_s, init=args.init,
-        command=args.command_line)
+    try:
+        result = train_ppo(
+            env_id=mixture[0][0] if len(mixture) == 1 else mixture, timesteps=args.timesteps,
+            config=config,
+            n_envs=args.n_envs, seed=args.seed,
+            out=Path(args.out), vec_env="dummy" if args.dummy else args.vec,
+            progress_bar=not args.no_progress_bar,
+            tensorboard_log=None if args.tensorboard_log == "" else args.tensorboard_log,
+            evaluate=not args.no_eval, max_wall_s=args.max_wall_s, init=args.init,
+            command=args.command_line)
+    except (ValueError, FileNotFoundError) as error:  # a refusal: one line whatever it quotes
+        return _fail("train", " ".join(str(error).split()), 2)
+    except OSError as error:  # while writing (a full disk): the message says what was kept
+        where = f" ({error.filename})" if error.filename else ""
+        return _fail("train", f"{error.strerror or error}{where}", 1)
     print(f"saved {result.path} ({result.timesteps:,} steps, {result.wall_time_s / 60:.1f} min); "
           f"record {result.path.with_suffix('.md')}")
     return 0

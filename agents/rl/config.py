@@ -34,6 +34,18 @@ TEST_SEEDS: tuple[int, ...] = tuple(range(10_000, 10_200))
 EVAL_SEED_START = 500_000
 TRAIN_SEED_START = 1_000_000
 TRAIN_SEED_STRIDE = 1_000  # seeds per training run: n_envs may not exceed it
+#: the network's bounds (PPOConfig's net_arch and lstm_hidden_size): a layer of 10^9 units
+#: would take the machine's memory; 4096 x 4096 is 64 MiB of weights
+MAX_WIDTH = 4096
+MAX_LAYERS = 16
+#: |log_std_init| at most: exp(20) is already 5e8 times the action range
+MAX_LOG_STD = 20.0
+
+
+def _finite(value: Any) -> bool:
+    """A real number (int or float, not a bool) that is finite."""
+    return (not isinstance(value, bool) and isinstance(value, (int, float))
+            and math.isfinite(value))
 
 
 def training_seed(seed: int, env_index: int) -> int:
@@ -167,28 +179,37 @@ class PPOConfig:
     curriculum: str = "none"
 
     def __post_init__(self) -> None:
+        # types first (``--set`` gives whatever JSON it reads, or text), then ranges; every
+        # float is finite: an inf learning rate or log-std passed here and ended in NaNs
         positive_ints = ("n_steps", "batch_size", "n_epochs", "torch_threads", "n_envs",
                          "eval_freq", "eval_episodes")
         for name in positive_ints:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"{name}: expected a positive integer, got {value!r}")
+        floats = ("learning_rate", "gamma", "gae_lambda", "clip_range", "ent_coef", "vf_coef",
+                  "max_grad_norm", "log_std_init", "collision_weight", "proximity_weight",
+                  "proximity_margin", "robot_radius", "lidar_scale")
+        for name in floats:
+            if not _finite(getattr(self, name)):
+                raise ValueError(f"{name}: expected a finite number, got "
+                                 f"{getattr(self, name)!r}")
         for name in ("learning_rate", "clip_range", "vf_coef", "max_grad_norm"):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and value > 0):
+            if not value > 0:
                 raise ValueError(f"{name}: expected a positive number, got {value!r}")
+        if self.learning_rate > 1:
+            raise ValueError(f"learning_rate: expected a number in (0, 1], got "
+                             f"{self.learning_rate!r}")
+        if not abs(self.log_std_init) <= MAX_LOG_STD:
+            raise ValueError(f"log_std_init: expected a number in [-{MAX_LOG_STD:g}, "
+                             f"{MAX_LOG_STD:g}], got {self.log_std_init!r}")
         for name in ("gamma", "gae_lambda"):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and 0 < value <= 1):
+            if not 0 < value <= 1:
                 raise ValueError(f"{name}: expected a number in (0, 1], got {value!r}")
-        if not (isinstance(self.ent_coef, (int, float)) and self.ent_coef >= 0):
+        if not self.ent_coef >= 0:
             raise ValueError(f"ent_coef: expected a non-negative number, got {self.ent_coef!r}")
-        for name in ("collision_weight", "proximity_weight", "proximity_margin",
-                     "robot_radius", "lidar_scale"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
-                    value == value and abs(value) != float("inf")):
-                raise ValueError(f"{name}: expected a finite number, got {value!r}")
         if self.proximity_weight < 0:
             raise ValueError(f"proximity_weight: expected a non-negative number, got "
                              f"{self.proximity_weight!r}")
@@ -199,12 +220,22 @@ class PPOConfig:
         if self.robot_radius < 0:
             raise ValueError(f"robot_radius: expected a non-negative number, got "
                              f"{self.robot_radius!r}")
-        if not self.net_arch or any(not isinstance(w, int) or w < 1 for w in self.net_arch):
-            raise ValueError(f"net_arch: expected positive layer widths, got {self.net_arch!r}")
-        if self.activation not in ("tanh", "relu"):
+        widths = self.net_arch
+        if (not isinstance(widths, (tuple, list)) or not 1 <= len(widths) <= MAX_LAYERS
+                or any(isinstance(w, bool) or not isinstance(w, int) or not 1 <= w <= MAX_WIDTH
+                       for w in widths)):
+            raise ValueError(f"net_arch: expected a list of 1 to {MAX_LAYERS} layer widths, "
+                             f"each an integer in [1, {MAX_WIDTH}], got {widths!r}")
+        if not isinstance(self.activation, str) or self.activation not in ("tanh", "relu"):
             raise ValueError(f"activation: expected 'tanh' or 'relu', got {self.activation!r}")
-        if len(self.world_size) != 2 or min(self.world_size) <= 0:
-            raise ValueError(f"world_size: expected two positive sizes, got {self.world_size!r}")
+        size = self.world_size
+        if (not isinstance(size, (tuple, list)) or len(size) != 2
+                or not all(_finite(v) and v > 0 for v in size)):
+            raise ValueError(f"world_size: expected two positive finite sizes [m], e.g. "
+                             f"[25, 20], got {size!r}")
+        for name in ("normalize_reward", "goal_features"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}: expected a bool, got {getattr(self, name)!r}")
         for name in ("guided", "residual", "shield"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: expected a bool, got {getattr(self, name)!r}")
@@ -218,13 +249,17 @@ class PPOConfig:
                 or not 1 <= self.frame_stack <= 64):
             raise ValueError(f"frame_stack: expected an integer in [1, 64], got "
                              f"{self.frame_stack!r}")
-        if self.algo not in ("ppo", "recurrent_ppo"):
+        if not isinstance(self.algo, str) or self.algo not in ("ppo", "recurrent_ppo"):
             raise ValueError(f"algo: expected 'ppo' or 'recurrent_ppo', got {self.algo!r}")
         if (not isinstance(self.lstm_hidden_size, int) or isinstance(self.lstm_hidden_size, bool)
                 or self.lstm_hidden_size < 1):
             raise ValueError(f"lstm_hidden_size: expected a positive integer, got "
                              f"{self.lstm_hidden_size!r}")
-        if self.curriculum not in ("none", "learnability"):
+        if self.lstm_hidden_size > MAX_WIDTH:
+            raise ValueError(f"lstm_hidden_size: expected at most {MAX_WIDTH} units, got "
+                             f"{self.lstm_hidden_size!r}")
+        if not isinstance(self.curriculum, str) or self.curriculum not in ("none",
+                                                                             "learnability"):
             raise ValueError(f"curriculum: expected 'none' or 'learnability', got "
                              f"{self.curriculum!r}")
         if self.n_envs > TRAIN_SEED_STRIDE:
@@ -237,6 +272,8 @@ class PPOConfig:
         if unknown:
             raise ValueError(f"PPOConfig: unknown key(s) {unknown}; expected some of "
                              f"{sorted(known)}")
+        changes = {key: tuple(value) if isinstance(value, list) else value
+                   for key, value in changes.items()}
         return PPOConfig(**{**asdict(self), **changes})
 
     def to_dict(self) -> dict[str, Any]:
@@ -300,8 +337,18 @@ def parse_env_mixture(values: Sequence[str]) -> tuple[tuple[str, float], ...]:
             pairs.append((name, weight))
     if not pairs:
         raise ValueError("--env: expected at least one env id, got none")
-    total = sum(weight for _, weight in pairs)
-    return tuple((name, weight / total) for name, weight in pairs)
+    # over the largest weight first: the sum of 1e308 and 1e308 overflows to inf (which gave
+    # every weight 0 and then a ZeroDivisionError); scaled, each lies in (0, 1] and their sum
+    # in [1, len(pairs)]
+    largest = max(weight for _, weight in pairs)
+    scaled = [(name, weight / largest) for name, weight in pairs]
+    total = math.fsum(weight for _, weight in scaled)
+    weights = [(name, weight / total) for name, weight in scaled]
+    small = [name for name, weight in weights if not weight > 0]
+    if small:
+        raise ValueError(f"--env: expected weights within about 1e300 of each other, got "
+                         f"{small} too small beside the largest, {largest:g}")
+    return tuple(weights)
 
 
 def allocate_envs(mixture: Sequence[tuple[str, float]], n_envs: int) -> list[str]:
@@ -310,8 +357,9 @@ def allocate_envs(mixture: Sequence[tuple[str, float]], n_envs: int) -> list[str
 
     :raises ValueError: a weight too small to get one of the ``n_envs`` workers.
     """
-    total = sum(weight for _, weight in mixture)
-    quotas = [weight / total * n_envs for _, weight in mixture]
+    largest = max(weight for _, weight in mixture)  # first: a sum of 1e308s is inf
+    total = math.fsum(weight / largest for _, weight in mixture)
+    quotas = [weight / largest / total * n_envs for _, weight in mixture]
     counts = [math.floor(q) for q in quotas]
     order = sorted(range(len(quotas)), key=lambda i: (-(quotas[i] - counts[i]), i))
     for i in order[: n_envs - sum(counts)]:

@@ -9,6 +9,7 @@ This module imports stable-baselines3 through :mod:`agents.rl.callbacks`; import
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,7 +18,8 @@ from typing import Any
 from agents.rl.callbacks import CurriculumLog
 from agents.rl.config import eval_seeds, training_seed
 
-__all__ = ["TrainResult", "read_training_curve", "write_training_record"]
+__all__ = ["TrainResult", "check_record_path", "is_training_record", "read_training_curve",
+           "temporary_path", "write_training_record"]
 
 
 @dataclass
@@ -74,7 +76,13 @@ def _curriculum_table(log: CurriculumLog, rows: int = 12) -> str:
 
 def write_training_record(result: TrainResult, path: Path, extra: str = "") -> None:
     """The training record beside the model: command, seed, timesteps, wall time, config and
-    the curve (a table, and a PNG if matplotlib is installed)."""
+    the curve (a table, and a PNG ``<stem>_curve.png`` if matplotlib is installed).
+
+    Both files are written to temporary files in the same folder first and then put in place
+    with ``os.replace``: a failure (a full disk) leaves the old record and curve as they were.
+
+    :raises OSError: writing failed (the temporary files are removed).
+    """
     first_train = training_seed(result.seed, 0)
     first_eval = eval_seeds(1)[0]
     per_suite = -(-int(result.config["eval_episodes"]) // result.eval_suites)
@@ -99,11 +107,68 @@ def write_training_record(result: TrainResult, path: Path, extra: str = "") -> N
                      f"{point['collision_rate']:.2f} | {point['mean_reward']:.2f} | "
                      f"{point['mean_steps']:.0f} |")
     png = path.with_name(path.stem + "_curve.png")
-    if result.curve and _plot_curve(result.curve, png):
-        lines += ["", f"![training curve]({png.name})"]
-    if extra:
-        lines += ["", extra]
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    png_temporary = temporary_path(png)
+    written: list[tuple[Path, Path]] = []
+    try:
+        if result.curve and _plot_curve(result.curve, png_temporary):
+            lines += ["", f"![training curve]({png.name})"]
+            written.append((png_temporary, png))
+        if extra:
+            lines += ["", extra]
+        md_temporary = temporary_path(path)
+        written.append((md_temporary, path))
+        with open(md_temporary, "w", encoding="utf-8") as stream:
+            stream.write("\n".join(lines) + "\n")
+            stream.flush()
+            os.fsync(stream.fileno())
+        for temporary, final in written:  # both written: now put them in place
+            os.replace(temporary, final)
+    finally:
+        for temporary in (png_temporary, temporary_path(path)):  # left only by a failure
+            temporary.unlink(missing_ok=True)
+
+
+def temporary_path(path: Path) -> Path:
+    """Where ``path`` is written before ``os.replace`` puts it in place: a hidden file in the
+    same folder (the same file system), named after ``path`` and this process, ending in
+    ``.tmp`` (not ``.zip``: the model listings never see it)."""
+    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
+
+
+#: how a training record written by :func:`write_training_record` begins, and a header it has
+RECORD_START = "# PPO on "
+RECORD_HEADER = "## Training curve"
+
+
+def is_training_record(path: Path) -> bool:
+    """Whether the file at ``path`` is a training record of ours (it begins with
+    :data:`RECORD_START` and has the :data:`RECORD_HEADER` section): one that a new run may
+    replace. Reads at most 1 MiB."""
+    try:
+        with open(path, "rb") as stream:
+            head = stream.read(1 << 20).decode("utf-8")
+    except (OSError, UnicodeDecodeError):
+        return False
+    return head.startswith(RECORD_START) and f"\n{RECORD_HEADER}" in head
+
+
+def check_record_path(path: Path) -> None:
+    """Refuse, before any training, to write the record to ``path`` (``<stem>.md`` beside the
+    model) where that would replace anything but a record of ours (:func:`is_training_record`),
+    e.g. ``--out README.zip`` beside a ``README.md``, or a record edited by hand.
+
+    :raises ValueError: naming the file.
+    """
+    png = path.with_name(path.stem + "_curve.png")
+    for target in (path, png):
+        if target.is_dir():
+            raise ValueError(f"out: expected {target} (the training record beside the model) "
+                             f"to be a file or absent, got a folder")
+    if path.exists() and not is_training_record(path):
+        raise ValueError(f"out: expected {path} (where the training record goes) to be absent "
+                         f"or a training record of ours (starting {RECORD_START!r}, with "
+                         f"{RECORD_HEADER!r}), got another file: move it or choose another "
+                         f"--out")
 
 
 def read_training_curve(path: str | Path) -> list[dict[str, float]]:
@@ -153,6 +218,6 @@ def _plot_curve(curve: Sequence[Mapping[str, float]], path: Path) -> bool:
     axis.grid(alpha=0.3)
     axis.legend(loc="center right")
     figure.tight_layout()
-    figure.savefig(path)
+    figure.savefig(path, format="png")  # by name: the temporary file's name ends in .tmp
     plt.close(figure)
     return True

@@ -10,12 +10,19 @@ so the rest of the project works without the ``rl`` extra.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib.util
 import json
+import os
+import tempfile
 import time
 import warnings
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
+import gymnasium as gym
+from gymnasium.envs.registration import load_env_creator
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.vec_env import VecEnv, VecFrameStack, VecNormalize
 
@@ -24,10 +31,18 @@ from agents.planners.safety import ShieldParams
 from agents.rl.callbacks import CurriculumLog, HeldOutEval, SuccessRateCallback, WallClockLimit
 from agents.rl.config import PPOConfig, eval_seeds, mixture_label
 from agents.rl.envs import EnvSpec, _as_mixture, make_vec_env
-from agents.rl.guided import write_guide_meta
+from agents.rl.guided import check_guide_params, write_guide_meta
+from agents.rl.loading import _check_sizes
 from agents.rl.memory import PolicyMeta, read_policy_meta, write_policy_meta
 from agents.rl.model import build_model
-from agents.rl.record import TrainResult, _curriculum_table, write_training_record
+from agents.rl.record import (
+    TrainResult,
+    _curriculum_table,
+    check_record_path,
+    temporary_path,
+    write_training_record,
+)
+from iapf_gym.env import IAPFNavEnv
 
 __all__ = ["train_ppo"]
 
@@ -69,38 +84,48 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000, n_env
         network and optimiser state are loaded into the fresh model (a continued run; the
         record says so). The env steps are counted anew.
     """
+    # everything is checked before the first step: the settings, the envs, the output paths
+    # (a model trained for an hour and then not saved is lost) and the run to start from
     config = (config or PPOConfig()).replace(n_envs=n_envs)
+    if not isinstance(timesteps, int) or isinstance(timesteps, bool) or timesteps < 1:
+        raise ValueError(f"timesteps: expected a positive integer, got {timesteps!r}")
+    mixture = _as_mixture(env_id)
+    _check_env_ids(mixture)
+    if config.curriculum == "learnability" and len(mixture) < 2:
+        raise ValueError("curriculum: expected a mixture of at least two env ids for "
+                         "'learnability' (--env A,B), got one")
+    if config.guided and guide_params is None:
+        guide_params = GlobalLayerParams()
+    if not config.guided:
+        guide_params = None
+    if guide_params is not None:
+        check_guide_params(guide_params)  # what read_guide would refuse at load
+    shield = ShieldParams() if config.shield else None
+    out_path = Path(out)
+    if out_path.suffix != ".zip":
+        raise ValueError(f"out: expected a path ending in .zip, got {str(out_path)!r}")
+    best_path = out_path.with_name(out_path.stem + "_best.zip") if evaluate else None
     if init is not None:
         init = Path(init)
         if not init.is_file():
             raise FileNotFoundError(f"init: expected a model zip to start from, got no file at "
                                     f"{init}")
+        _check_sizes(init)  # set_parameters reads the whole zip
         init_meta = read_policy_meta(init)
         if (init_meta.algo, init_meta.frame_stack) != (config.algo, config.frame_stack):
             raise ValueError(f"init: expected a {config.algo} model with frame stack "
                              f"{config.frame_stack}, got {init_meta.algo} with "
                              f"{init_meta.frame_stack} at {init}")
-    if not isinstance(timesteps, int) or timesteps < 1:
-        raise ValueError(f"timesteps: expected a positive integer, got {timesteps!r}")
-    out_path = Path(out)
-    if out_path.suffix != ".zip":
-        raise ValueError(f"out: expected a path ending in .zip, got {str(out_path)!r}")
     if (config.n_steps * n_envs) % config.batch_size:
         raise ValueError(f"batch_size: expected a divisor of n_steps * n_envs = "
                          f"{config.n_steps * n_envs}, got {config.batch_size}")
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    best_path = out_path.with_name(out_path.stem + "_best.zip") if evaluate else None
+    _check_out(out_path, best_path, write_record)  # last: it creates the folder
     if progress_bar and not _progress_bar_available():
         warnings.warn("progress_bar: expected tqdm and rich (pip install 'iapf-gym[rl]'), got "
                       "them missing; training without a progress bar", stacklevel=2)
         progress_bar = False
 
-    mixture = _as_mixture(env_id)
     label = mixture_label(mixture)
-    if config.guided and guide_params is None:
-        guide_params = GlobalLayerParams()
-    if not config.guided:
-        guide_params = None
     venv: VecEnv = make_vec_env(mixture, n_envs, seed, vec_env, config, guide_params)
     if config.frame_stack > 1:
         venv = VecFrameStack(venv, n_stack=config.frame_stack)
@@ -114,9 +139,12 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000, n_env
     evaluation = None
     if evaluate:
         per_suite = -(-config.eval_episodes // len(mixture))
-        evaluation = HeldOutEval([name for name, _ in mixture], eval_seeds(per_suite),
-                                 config.eval_freq, best_path, guide_params, config.residual,
-                                 meta, ShieldParams() if config.shield else None)
+        assert best_path is not None
+        evaluation = _AtomicBestEval(
+            best_path, functools.partial(_finish_zip, meta=meta, guide_params=guide_params,
+                                         residual=config.residual, shield=shield),
+            [name for name, _ in mixture], eval_seeds(per_suite), config.eval_freq,
+            temporary_path(best_path), guide_params, config.residual, meta, shield)
         callbacks.append(evaluation)
     limit = WallClockLimit(max_wall_s) if max_wall_s is not None else None
     if limit is not None:
@@ -130,18 +158,16 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000, n_env
             except Exception as error:  # a different network fails in many ways
                 raise ValueError(f"init: expected a model with this run's network, got "
                                  f"{init} that does not fit ({type(error).__name__}: "
-                                 f"{error})") from None
+                                 f"{_first_line(error)})") from None
         model.learn(total_timesteps=timesteps, callback=CallbackList(callbacks),
                     progress_bar=progress_bar, tb_log_name=out_path.stem)
-        model.save(out_path)
     finally:
         venv.close()
-    for saved in (out_path, best_path):
-        if saved is not None and saved.is_file():
-            write_policy_meta(saved, meta)
-            if guide_params is not None:
-                write_guide_meta(saved, guide_params, config.residual,
-                                 ShieldParams() if config.shield else None)
+        if evaluation is not None:
+            evaluation.discard()
+    _save_model(model, out_path, functools.partial(
+        _finish_zip, meta=meta, guide_params=guide_params, residual=config.residual,
+        shield=shield))
     result = TrainResult(
         path=out_path, best_path=best_path, env_id=label, seed=seed, n_envs=n_envs,
         vec_env=vec_env, timesteps_requested=timesteps, timesteps=int(model.num_timesteps),
@@ -172,8 +198,136 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000, n_env
                       f", residual {str(config.residual).lower()}, shield `{shield}`)"
                       f"; global layer parameters (also stored in the zip): "
                       f"`{json.dumps(params_to_dict(guide_params))}`")
-        write_training_record(result, out_path.with_suffix(".md"), extra)
+        record = out_path.with_suffix(".md")
+        try:
+            write_training_record(result, record, extra)
+        except OSError as error:
+            raise OSError(error.errno, f"saved the model to {out_path}, but could not write its "
+                                       f"training record {record} ({error.strerror or error}); "
+                                       f"the old record, if any, is kept") from None
     return result
+
+
+def _first_line(error: BaseException, limit: int = 200) -> str:
+    """An exception's message on one line, cut to about ``limit`` characters (a state dict
+    that does not fit lists every key, over a dozen lines)."""
+    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+    text = " ".join(" ".join(lines).split())
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
+def _check_env_ids(mixture: tuple[tuple[str, float], ...]) -> None:
+    """Every id registered and an IAPF-Nav env (its entry point an
+    :class:`iapf_gym.env.IAPFNavEnv`): the policy, the shaping and the evaluation read the
+    IAPF-Nav observation layout (goal offset, velocity, lidar ranges) and send its 2-D action.
+
+    :raises ValueError: naming the ids."""
+    unknown = [name for name, _ in mixture if name not in gym.registry]
+    if unknown:
+        raise ValueError(f"env_id: expected registered env ids, got unknown {unknown}")
+    for name, _ in mixture:
+        entry_point = gym.spec(name).entry_point
+        try:
+            creator = load_env_creator(entry_point) if isinstance(entry_point, str) \
+                else entry_point
+        except Exception:  # an entry point that does not import is not IAPF-Nav's either
+            creator = None
+        if not (isinstance(creator, type) and issubclass(creator, IAPFNavEnv)):
+            raise ValueError(f"env_id: expected an IAPF-Nav env id (the IAPF-Nav observation "
+                             f"layout: goal offset, velocity, lidar; e.g. IAPF-Nav-v0), got "
+                             f"{name!r} (entry point {entry_point!r})")
+
+
+def _check_out(out_path: Path, best_path: Path | None, write_record: bool) -> None:
+    """Before the first step: the model (and best-model) path is no folder, its folder can be
+    created and written (a file is created there and removed), and the training record would
+    replace nothing but a record of ours (:func:`agents.rl.record.check_record_path`).
+
+    :raises ValueError: naming the path."""
+    for target in (out_path, best_path):
+        if target is not None and target.is_dir():
+            raise ValueError(f"out: expected a model file path, got a folder at {target}")
+    folder = out_path.parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=f".{out_path.name}.",
+                                         suffix=".tmp"):
+            pass
+    except OSError as error:
+        raise ValueError(f"out: expected a folder where the model can be written, got "
+                         f"{folder} ({error.strerror or type(error).__name__})") from None
+    if write_record:
+        check_record_path(out_path.with_suffix(".md"))
+
+
+def _finish_zip(path: Path, meta: PolicyMeta, guide_params: GlobalLayerParams | None,
+                residual: bool, shield: ShieldParams | None) -> None:
+    """Add the project's records to the model zip at ``path`` (a temporary file)."""
+    write_policy_meta(path, meta)
+    if guide_params is not None:
+        write_guide_meta(path, guide_params, residual, shield)
+
+
+def _save_model(model: Any, path: Path, finish: Callable[[Path], None]) -> None:
+    """Save ``model`` to ``path`` atomically: to a temporary file in the same folder (through
+    a file object, so stable-baselines3's own path handling, which renames a folder to
+    ``<path>_2`` and recursed on a missing one, never runs), then ``finish`` it (the project's
+    records) and ``os.replace`` it into place.
+
+    :raises OSError: on one line (no "(None)"), saying the old file is kept; the temporary
+        file is removed."""
+    temporary = temporary_path(path)
+    try:
+        with open(temporary, "wb") as stream:
+            model.save(stream)
+        finish(temporary)
+        with open(temporary, "rb+") as stream:
+            os.fsync(stream.fileno())
+        os.replace(temporary, path)
+    except OSError as error:
+        kept = f"the model already at {path} is kept as it was" if path.exists() else \
+            "nothing was written there"
+        raise OSError(error.errno, f"could not save the model to {path} "
+                                   f"({error.strerror or error}); {kept}") from None
+    finally:
+        temporary.unlink(missing_ok=True)
+
+
+class _AtomicBestEval(HeldOutEval):
+    """:class:`agents.rl.callbacks.HeldOutEval` whose best model is saved to a temporary file
+    (its ``best_path``), given the project's records (``finish``) and put in place at
+    ``final`` with ``os.replace``: ``<stem>_best.zip`` is always a whole model with its records,
+    also while training runs. A failure to write it (a full disk) warns and keeps the old best
+    model; training goes on."""
+
+    def __init__(self, final: Path, finish: Callable[[Path], None], *args: Any,
+                 **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.final = final
+        self.finish = finish
+
+    def run_eval(self) -> dict[str, float]:
+        before = self.best
+        temporary = self.best_path
+        try:
+            summary = super().run_eval()
+            if self.best != before and temporary is not None and temporary.is_file():
+                self.finish(temporary)
+                os.replace(temporary, self.final)
+        except OSError as error:
+            self.best = before  # not saved: a later model as good may take its place
+            warnings.warn(f"could not save the best model to {self.final} "
+                          f"({error.strerror or error}); the one there is kept", stacklevel=2)
+            summary = self.curve[-1]
+        finally:
+            if temporary is not None:
+                temporary.unlink(missing_ok=True)
+        return summary
+
+    def discard(self) -> None:
+        """Remove the temporary file a failure may have left."""
+        if self.best_path is not None:
+            self.best_path.unlink(missing_ok=True)
 
 
 def _progress_bar_available() -> bool:
