@@ -92,12 +92,10 @@ def _bench(args: argparse.Namespace) -> int:
 
         result = run_planner_bench()
     else:
-        from agents.bench.train import NATIVE_ENVS, bench_train
+        from agents.bench.train import bench_train
 
-        result = bench_train(rollouts=args.rollouts, repeats=args.repeats or 1, n_envs=args.n_envs,
-                             vec_env=args.vec or ("dummy" if args.dummy else "subproc"),
-                             torch_threads=args.torch_threads,
-                             native_envs=NATIVE_ENVS if args.num_envs is None else args.num_envs)
+        result = bench_train(env_id=args.env, timesteps=args.timesteps,
+                             repeats=args.repeats or 1, guided=args.guided)
     _print_result(result, args.json)
     return 0
 
@@ -110,18 +108,15 @@ def add_bench(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[t
     parser.add_argument("--repeats", type=_COUNT, default=None,
                         help="runs per env, medians reported (default: env 5, train 1)")
     parser.add_argument("--n-beams", type=_COUNT, default=32, help="lidar beams (env)")
-    parser.add_argument("--rollouts", type=_COUNT, default=2, help="timed PPO rollouts (train)")
-    parser.add_argument("--n-envs", type=_COUNT, default=None, help="PPO envs (train)")
-    parser.add_argument("--dummy", action="store_true", help="DummyVecEnv (train)")
-    parser.add_argument("--vec", choices=["native", "dummy", "subproc"], default=None,
-                        help="vector env of the main comparison (train; default subproc)")
+    parser.add_argument("--env", default="IAPF-Nav-v0", help="env id (train)")
+    parser.add_argument("--timesteps", type=_COUNT, default=1_000_000,
+                        help="env steps per training command and for the env alone (train)")
+    parser.add_argument("--guided", action="store_true",
+                        help="time --guided --residual --shield training (train)")
     parser.add_argument("--vector", action="store_true",
                         help="the vector envs: native, sync and CartPole's at each N (env)")
     parser.add_argument("--num-envs", type=_COUNT, nargs="+", default=None, metavar="N",
-                        help="vector sizes (env --vector: 1 16 64 256; train: native rows at "
-                             "16 64)")
-    parser.add_argument("--torch-threads", type=_COUNT, default=None,
-                        help="torch threads (train)")
+                        help="vector sizes (env --vector: 1 16 64 256)")
     parser.set_defaults(handler=_bench)
 
 
@@ -305,7 +300,8 @@ def add_train(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[t
                              "a continued run)")
     parser.add_argument("--timesteps", type=_COUNT, default=1_000_000,
                         help="env steps in total")
-    parser.add_argument("--n-envs", type=_COUNT, default=8, help="parallel envs")
+    parser.add_argument("--n-envs", type=_COUNT, default=None,
+                        help="parallel envs (default: PPOConfig's, 256)")
     parser.add_argument("--seed", type=_SEED, default=0, help="in [0, 999999]")
     parser.add_argument("--out", default="models/ppo_iapf_nav.zip", help="model path (.zip)")
     parser.add_argument("--vec", choices=["native", "dummy", "subproc"], default="native",

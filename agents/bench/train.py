@@ -1,121 +1,151 @@
-"""``iapf-nav bench train``: PPO's env-steps/s on IAPF-Nav-v0 against CartPole-v1, one run.
+"""``iapf-nav bench train``: how fast ``iapf-nav train`` learns, against the env's own speed and
+against the old defaults, in one run.
 
-Both envs are trained by the same PPO settings (:class:`agents.rl.config.PPOConfig`: the same
-rollout, minibatch, epochs, network, vector env and worker count, and the same torch threads);
-only the goal features, which need IAPF-Nav's observation, are left out for CartPole. Each env
-gets one untimed warm-up rollout (worker start-up, first allocations), then
-``rollouts`` timed rollouts and their updates; the runs alternate between the envs for
-``repeats`` rounds and the medians are reported, so a busy, shared machine favours neither.
+Three measurements, alternating over ``repeats`` rounds (medians reported), so that a busy,
+shared machine favours none of them:
 
-Beside the comparison on ``vec_env`` (``DummyVecEnv`` or ``SubprocVecEnv`` over single envs,
-for both envs), IAPF-Nav is also trained through its native vector env
-(:class:`agents.rl.vec.NativeVecEnv`) at each of ``native_envs`` (16 and 64 by default),
-against CartPole with the same settings and the same number of envs on ``DummyVecEnv``
-(stable-baselines3's in-process vector env; CartPole has no batched env with the
-same-step resets PPO needs).
+- **defaults**: the whole command ``iapf-nav train --env ENV --timesteps T --no-eval`` with
+  :class:`agents.rl.config.PPOConfig`'s defaults (the native vector env at 256 envs, 64 steps
+  per env per update, minibatch 4096, 3 epochs), run as a subprocess and timed from start to
+  exit (interpreter start, imports, env building and the save included);
+- **old defaults**: the same command with the settings it had before (8 envs, 512 steps per
+  env, minibatch 256, 10 epochs: ``--n-envs 8 --set n_steps=512 --set batch_size=256 --set
+  n_epochs=10``), whole command timed too;
+- **env**: the native vector env alone at the defaults' N (``AutoresetMode.SAME_STEP``, what
+  training runs), driven by random actions for T env steps: the simulator's ceiling.
+
+Reported: env-steps/s of each whole command (T over its wall time) and, from its training
+record, of its training call alone (``train_ppo``'s wall time, imports and interpreter start
+left out); ``speedup`` (defaults over old defaults, whole commands; target >= 6) and
+``env_share`` (the defaults' whole-command rate over the env's, target >= 0.12), with the same
+two ratios for the training calls alone.
+
+``guided=True`` measures ``--guided --residual --shield`` the same way: its defaults (the native
+vector env, the global layer beside it, :class:`agents.rl.guided_vec.VecGuidedObservation`)
+against the old command (``--vec dummy`` with the old settings; target >= 4x).
 """
 
 from __future__ import annotations
 
+import re
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from agents.rl.config import PPOConfig
 
-NATIVE_ENVS = (16, 64)
+#: the settings ``iapf-nav train`` had before issue 16, as command-line flags
+OLD_FLAGS = ("--n-envs", "8", "--set", "n_steps=512", "--set", "batch_size=256", "--set",
+             "n_epochs=10")
+GUIDED_FLAGS = ("--guided", "--residual", "--shield")
+_RATE = re.compile(r"\), ([0-9,]+) env-steps/s including evaluations")
 
 
-def _ppo_steps_per_second(env_id: str, config: PPOConfig, vec_env: str, rollouts: int,
-                          seed: int) -> float:
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    from agents.rl.envs import make_vec_env
-    from agents.rl.model import build_model
-
-    venv: Any = make_vec_env(env_id, config.n_envs, seed, vec_env)
-    if config.normalize_reward:
-        venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=config.gamma)
-    try:
-        model = build_model(venv, config, seed)
-        per_rollout = config.n_steps * config.n_envs
-        model.learn(total_timesteps=per_rollout)  # warm-up
-        start = time.perf_counter()
-        model.learn(total_timesteps=rollouts * per_rollout, reset_num_timesteps=False)
-        elapsed = time.perf_counter() - start
-    finally:
-        venv.close()
-    return rollouts * per_rollout / elapsed
+def _train_command(env_id: str, timesteps: int, out: Path, extra: tuple[str, ...]
+                   ) -> list[str]:
+    return [sys.executable, "-m", "agents.cli", "train", "--env", env_id, "--timesteps",
+            str(timesteps), "--no-eval", "--no-progress-bar", "--tensorboard-log", "",
+            "--out", str(out), *extra]
 
 
-def bench_train(env_id: str = "IAPF-Nav-v0", rollouts: int = 2, repeats: int = 1,
-                n_envs: int | None = None, vec_env: str = "subproc",
-                torch_threads: int | None = None, seed: int = 0,
-                native_envs: Sequence[int] = NATIVE_ENVS, n_steps: int | None = None
+def _run_train(command: list[str], record: Path, timesteps: int) -> tuple[float, float]:
+    """(whole-command env-steps/s, training-call env-steps/s from the record)."""
+    start = time.perf_counter()
+    done = subprocess.run(command, capture_output=True, text=True, check=False)
+    wall = time.perf_counter() - start
+    if done.returncode != 0:
+        raise RuntimeError(f"bench train: the command {' '.join(command)} failed with exit "
+                           f"code {done.returncode}: {done.stderr.strip()[-500:]}")
+    match = _RATE.search(record.read_text(encoding="utf-8"))
+    if match is None:
+        raise RuntimeError(f"bench train: expected the env-steps/s line in {record}, got none")
+    trained = int(re.search(r"- timesteps: ([0-9,]+)", record.read_text(encoding="utf-8")
+                            ).group(1).replace(",", ""))  # type: ignore[union-attr]
+    return max(trained, timesteps) / wall, float(match.group(1).replace(",", ""))
+
+
+def _env_rate(env_id: str, n_envs: int, timesteps: int, seed: int) -> float:
+    """The native vector env's env-steps/s at ``n_envs`` under random actions."""
+    import gymnasium as gym
+    from gymnasium.vector import AutoresetMode
+
+    import iapf_gym  # noqa: F401  (registers the envs)
+
+    env = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point",
+                       autoreset_mode=AutoresetMode.SAME_STEP)
+    steps = max(1, timesteps // n_envs)
+    actions = np.random.default_rng(seed).uniform(-1.0, 1.0, size=(steps, n_envs, 2))
+    env.reset(seed=seed)
+    for action in actions[: max(1, steps // 10)]:  # warm-up: first allocations, kernels
+        env.step(action)
+    start = time.perf_counter()
+    for action in actions:
+        env.step(action)
+    elapsed = time.perf_counter() - start
+    env.close()
+    return steps * n_envs / elapsed
+
+
+def bench_train(env_id: str = "IAPF-Nav-v0", timesteps: int = 1_000_000, repeats: int = 1,
+                guided: bool = False, seed: int = 0, defaults_flags: Sequence[str] = (),
+                old_flags: Sequence[str] = OLD_FLAGS, n_envs: int | None = None
                 ) -> dict[str, Any]:
-    """PPO training throughput on ``env_id`` and on CartPole-v1 with the same settings.
+    """Training throughput of the default settings, of the old ones, and the env's own rate.
 
-    :param rollouts: timed rollouts (each ``n_steps * n_envs`` env steps plus its update).
+    :param timesteps: env steps per training command (and for the env alone).
     :param repeats: alternating rounds; medians are reported.
-    :param n_envs: vector envs (default: the config's).
-    :param vec_env: ``"subproc"``, ``"dummy"`` or ``"native"`` for the main comparison
-        (CartPole runs on ``"dummy"`` when it is ``"native"``).
-    :param torch_threads: torch threads in the training process (default: the config's).
-    :param native_envs: env counts for the native-vector-env rows (none: skip them).
-    :param n_steps: rollout length per env (default: the config's 512).
-    :returns: ``ppo_steps_per_s``, ``cartpole_ppo_steps_per_s`` and ``ratio`` (the first over
-        the second: the share of PPO's CartPole throughput left on ``env_id``), and for each N
-        of ``native_envs`` ``native_<N>_ppo_steps_per_s``, ``cartpole_<N>_ppo_steps_per_s`` and
-        ``native_<N>_ratio`` (target >= 0.95 at N = 16) with ``native_<N>_round_ratios`` (each
-        round's ratio), and the settings used.
+    :param guided: measure ``--guided --residual --shield`` (old: ``--vec dummy``).
+    :param defaults_flags: flags added to the defaults' command (none: the defaults
+        themselves; the tests use a small run).
+    :param old_flags: the old settings' flags (:data:`OLD_FLAGS`).
+    :param n_envs: the env-alone measurement's N (``None``: ``PPOConfig``'s, the defaults').
+    :returns: ``defaults_steps_per_s``, ``old_steps_per_s`` (whole commands),
+        ``defaults_train_steps_per_s``, ``old_train_steps_per_s`` (training calls),
+        ``env_steps_per_s``, ``speedup`` and ``env_share`` (whole commands),
+        ``train_speedup`` and ``train_env_share`` (training calls), each round's values, and
+        the settings.
     """
-    if rollouts < 1 or repeats < 1:
-        raise ValueError(f"rollouts and repeats: expected positive integers, got {rollouts}, "
-                         f"{repeats}")
-    if any(isinstance(n, bool) or not isinstance(n, int) or n < 1 for n in native_envs):
-        raise ValueError(f"native_envs: expected positive integers, got {list(native_envs)}")
-    import torch
-
+    if isinstance(timesteps, bool) or not isinstance(timesteps, int) or timesteps < 1:
+        raise ValueError(f"timesteps: expected a positive integer, got {timesteps!r}")
+    if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
+        raise ValueError(f"repeats: expected a positive integer, got {repeats!r}")
     config = PPOConfig()
-    changes: dict[str, Any] = {}
-    if n_envs is not None:
-        changes["n_envs"] = n_envs
-    if torch_threads is not None:
-        changes["torch_threads"] = torch_threads
-    if n_steps is not None:
-        changes["n_steps"] = n_steps
-        changes["batch_size"] = min(config.batch_size, n_steps)
-    config = config.replace(**changes)
-    torch.set_num_threads(config.torch_threads)
-    cartpole_vec = "dummy" if vec_env == "native" else vec_env
-    # (name, env id, config, vec env) of every measurement, run in alternating rounds
-    runs = [("env", env_id, config, vec_env),
-            ("cartpole", "CartPole-v1", config.replace(goal_features=False), cartpole_vec)]
-    for size in native_envs:
-        sized = config.replace(n_envs=size)
-        runs += [(f"native_{size}", env_id, sized, "native"),
-                 (f"cartpole_{size}", "CartPole-v1", sized.replace(goal_features=False),
-                  "dummy")]
-    rates: dict[str, list[float]] = {name: [] for name, *_ in runs}
-    for repeat in range(repeats):
-        for name, run_env, run_config, run_vec in runs:
-            rates[name].append(_ppo_steps_per_second(run_env, run_config, run_vec, rollouts,
-                                                     seed + repeat))
-    medians = {name: statistics.median(values) for name, values in rates.items()}
-    result: dict[str, Any] = {
-        "env_id": env_id, "vec_env": vec_env, "cartpole_vec_env": cartpole_vec,
-        "n_envs": config.n_envs, "n_steps": config.n_steps, "batch_size": config.batch_size,
-        "n_epochs": config.n_epochs, "torch_threads": config.torch_threads,
-        "timed_steps": rollouts * config.n_steps * config.n_envs, "repeats": repeats,
-        "ppo_steps_per_s": medians["env"], "cartpole_ppo_steps_per_s": medians["cartpole"],
-        "ratio": medians["env"] / medians["cartpole"]}
-    for size in native_envs:
-        result[f"native_{size}_ppo_steps_per_s"] = medians[f"native_{size}"]
-        result[f"cartpole_{size}_ppo_steps_per_s"] = medians[f"cartpole_{size}"]
-        result[f"native_{size}_ratio"] = medians[f"native_{size}"] / medians[f"cartpole_{size}"]
-        # each round's own ratio (its two runs were back to back): steadier under a varying load
-        result[f"native_{size}_round_ratios"] = [
-            mine / theirs for mine, theirs in zip(rates[f"native_{size}"],
-                                                  rates[f"cartpole_{size}"], strict=True)]
-    return result
+    n_envs = config.n_envs if n_envs is None else n_envs
+    extra = (*(GUIDED_FLAGS if guided else ()), *defaults_flags)
+    old_extra = (*(GUIDED_FLAGS if guided else ()), *old_flags,
+                 *(("--vec", "dummy") if guided else ()))
+    rounds: dict[str, list[float]] = {key: [] for key in (
+        "defaults", "defaults_train", "old", "old_train", "env")}
+    with tempfile.TemporaryDirectory(prefix="iapf-bench-train-") as folder:
+        for repeat in range(repeats):
+            for name, flags in (("defaults", extra), ("old", old_extra)):
+                out = Path(folder) / f"{name}.zip"
+                whole, trained = _run_train(
+                    _train_command(env_id, timesteps, out, (*flags, "--seed", str(seed))),
+                    out.with_suffix(".md"), timesteps)
+                rounds[name].append(whole)
+                rounds[f"{name}_train"].append(trained)
+            rounds["env"].append(_env_rate(env_id, n_envs, timesteps, seed + repeat))
+    medians = {key: statistics.median(values) for key, values in rounds.items()}
+    return {
+        "env_id": env_id, "guided": guided, "timesteps": timesteps, "repeats": repeats,
+        "n_envs": n_envs, "n_steps": config.n_steps, "batch_size": config.batch_size,
+        "n_epochs": config.n_epochs, "defaults_flags": " ".join(extra),
+        "old_flags": " ".join(old_extra),
+        "defaults_steps_per_s": medians["defaults"], "old_steps_per_s": medians["old"],
+        "defaults_train_steps_per_s": medians["defaults_train"],
+        "old_train_steps_per_s": medians["old_train"],
+        "env_steps_per_s": medians["env"],
+        "speedup": medians["defaults"] / medians["old"],
+        "env_share": medians["defaults"] / medians["env"],
+        "train_speedup": medians["defaults_train"] / medians["old_train"],
+        "train_env_share": medians["defaults_train"] / medians["env"],
+        "rounds": rounds,
+    }

@@ -95,6 +95,9 @@ class HeldOutEval(BaseCallback):
         self.best: tuple[float, float] | None = None
         self._last = 0
 
+    def _on_training_start(self) -> None:
+        self._start = time.perf_counter()
+
     def _on_step(self) -> bool:
         if self.num_timesteps - self._last >= self.eval_freq:
             self._last = self.num_timesteps
@@ -112,6 +115,7 @@ class HeldOutEval(BaseCallback):
             residual=self.residual, meta=self.meta, shield=self.shield)]
         summary = rates(outcomes)
         summary = {"timesteps": int(self.num_timesteps), **summary,
+                   "wall_s": start - getattr(self, "_start", start),
                    "eval_wall_s": time.perf_counter() - start}
         self.curve.append(summary)
         for key in ("success_rate", "collision_rate", "mean_reward", "mean_steps"):

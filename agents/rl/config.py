@@ -69,13 +69,16 @@ def eval_seeds(count: int) -> tuple[int, ...]:
 class PPOConfig:
     """PPO settings for IAPF-Nav (stable-baselines3 names; see ``stable_baselines3.PPO``).
 
-    :param n_steps: rollout length per env. 512 x 8 envs = 4096 samples per update: several
-        whole episodes (a typical one is 200-400 steps, the limit 1000) per update, and about
-        250 updates in 1M steps.
-    :param batch_size: minibatch. 256 keeps the gradient cost per sample low on 2 CPU cores
-        (SB3's default of 64 makes PPO's own updates the bottleneck) while giving 16
-        minibatches per epoch.
-    :param n_epochs: passes over each rollout; SB3's default, stable with clip 0.2.
+    :param n_steps: rollout length per env. 64 x 256 envs = 16,384 samples per update: the
+        native vector env steps 256 envs in one batched call, so the per-call costs of the env,
+        of the policy's forward pass and of stable-baselines3's bookkeeping are shared by 256
+        samples (``iapf-nav bench train``: 6-8x the old 8 envs x 512 in one run). The value
+        function bootstraps the unfinished episodes; 64 steps is 6.4 s of driving.
+    :param batch_size: minibatch. 4096: four minibatches per epoch, large enough that a
+        gradient step costs little per sample on 2 CPU cores.
+    :param n_epochs: passes over each rollout. 3: the update is most of the time left per
+        sample once the env is batched; 3 epochs of 4 minibatches (12 gradient steps per
+        16k samples) learned as fast per wall-clock second as 10 epochs of 16 in our runs.
     :param learning_rate: Adam step, SB3's default for continuous control.
     :param gamma: discount. 0.99 (a 100-step, 10 s, ~10 m horizon): the dense progress term
         carries the signal over longer distances, so a longer horizon only adds variance.
@@ -103,8 +106,10 @@ class PPOConfig:
         observation's goal offset back into metres (the paper's 25 x 20).
     :param torch_threads: torch intra-op threads in the training process. 1: the env workers
         need the other core, and a 128 x 128 MLP does not speed up with two threads.
-    :param n_envs: parallel envs (SubprocVecEnv workers).
-    :param eval_freq: env steps between periodic evaluations (total over envs).
+    :param n_envs: parallel envs (the native vector env's batch, or single-env workers).
+        256: where the native env's per-call cost stops mattering (``bench train``).
+    :param eval_freq: env steps between periodic evaluations (total over envs). 2M: about two
+        minutes of training at the default rate; an evaluation takes a few seconds.
     :param eval_episodes: episodes per periodic evaluation, on :func:`eval_seeds`.
     :param collision_weight: the collision term of the *training* envs' reward
         (``gym.make(env_id, reward_weights=RewardWeights(collision=...))``; the env's own is
@@ -145,9 +150,9 @@ class PPOConfig:
         mixture only).
     """
 
-    n_steps: int = 512
-    batch_size: int = 256
-    n_epochs: int = 10
+    n_steps: int = 64
+    batch_size: int = 4096
+    n_epochs: int = 3
     learning_rate: float = 3e-4
     gamma: float = 0.99
     gae_lambda: float = 0.95
@@ -162,8 +167,8 @@ class PPOConfig:
     goal_features: bool = True
     world_size: tuple[float, float] = (25.0, 20.0)
     torch_threads: int = 1
-    n_envs: int = 8
-    eval_freq: int = 150_000
+    n_envs: int = 256
+    eval_freq: int = 2_000_000
     eval_episodes: int = 50
     collision_weight: float = -30.0
     proximity_weight: float = 0.05

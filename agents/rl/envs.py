@@ -25,6 +25,7 @@ from agents.planners.safety import ShieldParams
 from agents.rl.config import PPOConfig, allocate_envs, training_seed
 from agents.rl.curriculum import Curriculum, SuiteSampler
 from agents.rl.guided import GuidedObservation
+from agents.rl.guided_vec import VecGuidedObservation
 from agents.rl.shaping import ProximityPenalty
 from agents.rl.vec import NativeVecEnv, VecProximityPenalty
 from iapf_gym.vector import IAPFNavVectorEnv
@@ -78,8 +79,9 @@ def make_vec_env(env_id: EnvSpec, n_envs: int, seed: int, vec_env: str = "native
     share of the ``n_envs`` workers (:func:`agents.rl.config.allocate_envs`), on the native
     vector env too (one batched env, each env drawing from its own suite: ``scenario`` as a
     per-env list, :class:`iapf_gym.vector.IAPFNavVectorEnv`). The learnability curriculum,
-    which moves workers between suites episode by episode, and ``config.guided`` need single
-    envs (``vec_env`` dummy or subproc).
+    which moves workers between suites episode by episode, needs single envs (``vec_env``
+    dummy or subproc). ``config.guided`` runs one global layer per env on either
+    (:class:`agents.rl.guided_vec.VecGuidedObservation` on the native env).
 
     :param vec_env: ``"native"`` (the env's own vector env, one process, batched; IAPF-Nav
         ids only), ``"dummy"`` (single envs in this process) or ``"subproc"`` (a process per
@@ -96,14 +98,16 @@ def make_vec_env(env_id: EnvSpec, n_envs: int, seed: int, vec_env: str = "native
         raise ValueError(f"env_id: expected registered env ids, got unknown {unknown}")
     guided = config is not None and config.guided
     curriculum = config is not None and config.curriculum != "none"
-    if vec_env == "native" and (guided or curriculum):
-        raise ValueError(f"vec_env: expected 'dummy' or 'subproc' for "
-                         f"{'a guided policy' if guided else 'a curriculum'} (one env, "
-                         f"{'one global layer' if guided else 'one suite sampler'} per worker), "
-                         f"got {vec_env!r}")
+    if vec_env == "native" and curriculum:
+        raise ValueError(f"vec_env: expected 'dummy' or 'subproc' for a curriculum (one suite "
+                         f"sampler per worker), got {vec_env!r}")
     venv: VecEnv
     if vec_env == "native":
         venv = _native_vec_env(allocate_envs(mixture, n_envs), config)
+        if guided:  # one global layer per env, behind the adapter
+            assert config is not None
+            venv = VecGuidedObservation(venv, guide_params, config.residual,
+                                        ShieldParams() if config.shield else None)
     elif config is not None and config.curriculum == "learnability":
         if len(mixture) < 2:
             raise ValueError("curriculum: expected a mixture of at least two env ids for "

@@ -100,12 +100,13 @@ def write_training_record(result: TrainResult, path: Path, extra: str = "") -> N
              f"env-steps/s including evaluations",
              f"- hyper-parameters: `{json.dumps(result.config)}`", "",
              "## Training curve (periodic evaluation, deterministic policy)", "",
-             "| timesteps | success rate | collision rate | mean reward | mean steps |",
-             "|---:|---:|---:|---:|---:|"]
+             "| timesteps | success rate | collision rate | mean reward | mean steps | "
+             "wall time [min] |",
+             "|---:|---:|---:|---:|---:|---:|"]
     for point in result.curve:
         lines.append(f"| {int(point['timesteps']):,} | {point['success_rate']:.2f} | "
                      f"{point['collision_rate']:.2f} | {point['mean_reward']:.2f} | "
-                     f"{point['mean_steps']:.0f} |")
+                     f"{point['mean_steps']:.0f} | {point.get('wall_s', 0.0) / 60:.1f} |")
     png = path.with_name(path.stem + "_curve.png")
     png_temporary = temporary_path(png)
     written: list[tuple[Path, Path]] = []
@@ -175,10 +176,12 @@ def read_training_curve(path: str | Path) -> list[dict[str, float]]:
     """The training curve table of a record written by :func:`write_training_record`.
 
     :returns: one dict per row: ``timesteps``, ``success_rate``, ``collision_rate``,
-        ``mean_reward``, ``mean_steps``.
+        ``mean_reward``, ``mean_steps``, and ``wall_s`` (training wall time [s] at the
+        evaluation) where the record has that column (records from before it do not).
     :raises ValueError: the file has no such table.
     """
-    keys = ("timesteps", "success_rate", "collision_rate", "mean_reward", "mean_steps")
+    keys: tuple[str, ...] = ("timesteps", "success_rate", "collision_rate", "mean_reward",
+                             "mean_steps")
     rows: list[dict[str, float]] = []
     lines = Path(path).read_text(encoding="utf-8").splitlines()
     header = "| timesteps | success rate |"
@@ -189,12 +192,17 @@ def read_training_curve(path: str | Path) -> list[dict[str, float]]:
     for line in lines:
         if line.startswith(header):
             inside = True
+            if "wall time [min]" in line:
+                keys = (*keys, "wall_min")
             continue
         if inside and line.startswith("|---"):
             continue
         if inside and line.startswith("|"):
             cells = [cell.strip().replace(",", "") for cell in line.strip("|").split("|")]
-            rows.append({key: float(cell) for key, cell in zip(keys, cells, strict=True)})
+            row = {key: float(cell) for key, cell in zip(keys, cells, strict=True)}
+            if "wall_min" in row:
+                row["wall_s"] = row.pop("wall_min") * 60
+            rows.append(row)
         elif inside:
             break
     return rows
@@ -208,15 +216,20 @@ def _plot_curve(curve: Sequence[Mapping[str, float]], path: Path) -> bool:
         import matplotlib.pyplot as plt
     except ImportError:
         return False
-    steps = [point["timesteps"] for point in curve]
-    figure, axis = plt.subplots(figsize=(6, 3.2), dpi=100)
-    axis.plot(steps, [p["success_rate"] for p in curve], marker="o", label="success")
-    axis.plot(steps, [p["collision_rate"] for p in curve], marker="x", label="collision")
-    axis.set_xlabel("env steps")
-    axis.set_ylabel("rate on held-out seeds")
-    axis.set_ylim(0, 1)
-    axis.grid(alpha=0.3)
-    axis.legend(loc="center right")
+    timed = all("wall_s" in point for point in curve)
+    figure, axes = plt.subplots(1, 2 if timed else 1, figsize=(10 if timed else 6, 3.2),
+                                dpi=100, squeeze=False)
+    abscissae = [("env steps", [point["timesteps"] for point in curve])]
+    if timed:  # the same curve against the training's wall time
+        abscissae.append(("wall time [min]", [point["wall_s"] / 60 for point in curve]))
+    for axis, (label, xs) in zip(axes[0], abscissae, strict=True):
+        axis.plot(xs, [p["success_rate"] for p in curve], marker="o", label="success")
+        axis.plot(xs, [p["collision_rate"] for p in curve], marker="x", label="collision")
+        axis.set_xlabel(label)
+        axis.set_ylabel("rate on held-out seeds")
+        axis.set_ylim(0, 1)
+        axis.grid(alpha=0.3)
+        axis.legend(loc="center right")
     figure.tight_layout()
     figure.savefig(path, format="png")  # by name: the temporary file's name ends in .tmp
     plt.close(figure)

@@ -47,7 +47,8 @@ from iapf_gym.env import IAPFNavEnv
 __all__ = ["train_ppo"]
 
 
-def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000, n_envs: int = 8,
+def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000,
+              n_envs: int | None = None,
               seed: int = 0, out: str | Path = "models/ppo_iapf_nav.zip",
               vec_env: str = "native", config: PPOConfig | None = None,
               guide_params: GlobalLayerParams | None = None,
@@ -64,7 +65,9 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000, n_env
         ...)``: workers split by weight; the periodic evaluation runs every id on
         ``ceil(eval_episodes / len(mixture))`` seeds each.
     :param timesteps: env steps in total (over all envs).
-    :param n_envs: parallel envs; overrides ``config.n_envs``.
+    :param n_envs: parallel envs; overrides ``config.n_envs`` (``None``: the config's). With
+        fewer envs than the minibatch needs (``n_steps * n_envs < batch_size``) the minibatch
+        is the whole rollout.
     :param seed: in [0, 999999].
     :param out: the model path; the best periodic-evaluation model goes beside it as
         ``<stem>_best.zip``, the training record as ``<stem>.md`` (with ``write_record``).
@@ -86,7 +89,9 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000, n_env
     """
     # everything is checked before the first step: the settings, the envs, the output paths
     # (a model trained for an hour and then not saved is lost) and the run to start from
-    config = (config or PPOConfig()).replace(n_envs=n_envs)
+    config = config or PPOConfig()
+    n_envs = config.n_envs if n_envs is None else n_envs
+    config = config.replace(n_envs=n_envs)
     if not isinstance(timesteps, int) or isinstance(timesteps, bool) or timesteps < 1:
         raise ValueError(f"timesteps: expected a positive integer, got {timesteps!r}")
     mixture = _as_mixture(env_id)
@@ -116,6 +121,8 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000, n_env
             raise ValueError(f"init: expected a {config.algo} model with frame stack "
                              f"{config.frame_stack}, got {init_meta.algo} with "
                              f"{init_meta.frame_stack} at {init}")
+    if config.batch_size > config.n_steps * n_envs:  # a small run: one minibatch per epoch
+        config = config.replace(batch_size=config.n_steps * n_envs)
     if (config.n_steps * n_envs) % config.batch_size:
         raise ValueError(f"batch_size: expected a divisor of n_steps * n_envs = "
                          f"{config.n_steps * n_envs}, got {config.batch_size}")

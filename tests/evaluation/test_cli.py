@@ -147,8 +147,8 @@ def assert_one_line_error(status: int, stderr: str, command: str, message: str) 
         (["train", "--max-wall-s", "nan"], "argument --max-wall-s: expected a finite number > 0"),
         (["bench", "env", "--steps", "0"], "argument --steps: expected an integer >= 1"),
         (["bench", "env", "--repeats", "-1"], "argument --repeats: expected an integer >= 1"),
-        (["bench", "train", "--torch-threads", "0"],
-         "argument --torch-threads: expected an integer >= 1"),
+        (["bench", "train", "--timesteps", "0"],
+         "argument --timesteps: expected an integer >= 1"),
         (["evaluate", "--scenario", "paper"], "the following arguments are required: --policy"),
     ],
 )

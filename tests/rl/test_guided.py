@@ -155,16 +155,44 @@ def test_a_weight_too_small_for_one_env_fails() -> None:
         allocate_envs((("A", 0.95), ("B", 0.05)), 4)
 
 
-def test_mixture_vec_env_runs_each_suite_and_native_refuses_it() -> None:
+def test_mixture_vec_env_runs_each_suite() -> None:
     venv = make_vec_env(MIXTURE, 4, seed=0, vec_env="dummy", config=TINY)
     ids = [env.unwrapped.spec.id for env in venv.venv.envs]
     assert ids == ["IAPF-Nav-v0", "IAPF-Nav-v0", "IAPF-Nav-Trap-v0", "IAPF-Nav-Trap-v0"]
     assert venv.reset().shape == (4, venv.observation_space.shape[0])
     venv.close()
-    with pytest.raises(ValueError, match="expected 'dummy' or 'subproc' for a mixture"):
-        make_vec_env(MIXTURE, 4, seed=0, vec_env="native")
-    with pytest.raises(ValueError, match="guided policy"):
-        make_vec_env("IAPF-Nav-v0", 2, seed=0, vec_env="native", config=TINY)
+
+
+@pytest.mark.parametrize("config", [
+    TINY, TINY.replace(residual=True), TINY.replace(residual=True, shield=True)],
+    ids=["plain", "residual", "residual+shield"])
+def test_guided_native_vec_env_equals_guided_single_envs(config: PPOConfig) -> None:
+    """One global layer per env behind the native adapter gives each env exactly the guide
+    entries, actions, rewards and episode ends of GuidedObservation around single envs."""
+    native = make_vec_env(MIXTURE, 4, seed=0, vec_env="native", config=config,
+                          guide_params=LAYER)
+    dummy = make_vec_env(MIXTURE, 4, seed=0, vec_env="dummy", config=config, guide_params=LAYER)
+    assert native.observation_space == dummy.observation_space
+    np.testing.assert_allclose(native.reset(), dummy.reset(), rtol=0, atol=1e-6)
+    rng = np.random.default_rng(0)
+    ended = 0
+    for step in range(600):
+        actions = rng.uniform(-1, 1, size=(4, 2)).astype(np.float32)
+        mine, theirs = native.step(actions), dummy.step(actions)
+        np.testing.assert_allclose(mine[0], theirs[0], rtol=0, atol=1e-6, err_msg=f"{step}")
+        np.testing.assert_allclose(mine[1], theirs[1], rtol=1e-6, atol=1e-6, err_msg=f"{step}")
+        np.testing.assert_array_equal(mine[2], theirs[2], err_msg=f"step {step}")
+        for index in np.flatnonzero(mine[2]):
+            np.testing.assert_allclose(mine[3][index]["terminal_observation"],
+                                       theirs[3][index]["terminal_observation"], rtol=0,
+                                       atol=1e-6)
+            ended += 1
+    assert ended >= 1  # an episode end, its terminal observation and the layer's restart
+    native.close()
+    dummy.close()
+    with pytest.raises(ValueError, match="for a curriculum"):
+        make_vec_env(MIXTURE, 4, seed=0, vec_env="native",
+                     config=TINY.replace(curriculum="learnability"))
 
 
 # -- training, loading, the harness ---------------------------------------------------------------
@@ -230,8 +258,8 @@ def test_ppo_guided_rejects_a_plain_ppo_model(tmp_path: Path) -> None:
     (["--env", "IAPF-Nav-v0:x"], "expected a number after ':' in 'IAPF-Nav-v0:x'"),
     (["--env", "IAPF-Nav-v0", "--env", "No-Such-v0", "--vec", "dummy"],
      "unknown ['No-Such-v0']"),
-    (["--env", "IAPF-Nav-v0,IAPF-Nav-Trap-v0"], "expected 'dummy' or 'subproc'"),
-    (["--guided"], "guided policy"),
+    (["--env", "IAPF-Nav-v0,IAPF-Nav-Trap-v0", "--curriculum", "learnability"],
+     "expected 'dummy' or 'subproc' for a curriculum"),
 ])
 def test_train_cli_rejects_bad_mixtures(argv: list[str], message: str, tmp_path: Path,
                                         capsys: pytest.CaptureFixture[str]) -> None:
