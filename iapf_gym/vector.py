@@ -393,10 +393,7 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                              f"{len(seed)}")
         seeds = []
         for index, value in enumerate(seed):
-            try:
-                seeds.append(_checked_seed(value))
-            except ValueError as error:
-                raise ValueError(f"seed[{index}]: {error}") from None
+            seeds.append(_checked_seed(value, f"seed[{index}]"))
         return seeds
 
     def _reset_mask(self, mask: Any) -> np.ndarray:

@@ -256,3 +256,10 @@ def test_obstacle_arrays_shrink_after_a_large_scenario() -> None:
     vector.reset(seed=1)  # every env back on the paper generator
     assert vector._circles.shape[1] <= 2 * 26 + 16, vector._circles.shape
     vector.step(np.zeros((8, 2)))
+
+
+def test_a_bad_seed_in_a_list_is_named_once() -> None:
+    vector = IAPFNavVectorEnv(3)
+    with pytest.raises(ValueError, match=r"seed\[1\]") as caught:
+        vector.reset(seed=[1, -2, 3])
+    assert str(caught.value).count("seed") == 1, caught.value
