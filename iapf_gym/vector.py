@@ -520,6 +520,9 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     # -- step --------------------------------------------------------------------------------
     def _velocity_commands(self, actions: Any) -> np.ndarray:
         """Check ``actions`` (num_envs, 2) and map them to velocity commands [m/s]."""
+        if isinstance(actions, np.ma.MaskedArray):
+            raise ValueError("actions: expected a plain array, got a numpy masked array (its "
+                             "mask would be ignored)")
         try:
             array = np.asarray(actions)
         except (TypeError, ValueError):

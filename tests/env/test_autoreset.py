@@ -266,3 +266,13 @@ def test_a_bad_seed_in_a_list_is_named_once() -> None:
     with pytest.raises(ValueError, match=r"seed\[1\]") as caught:
         vector.reset(seed=[1, -2, 3])
     assert str(caught.value).count("seed") == 1, caught.value
+
+
+def test_a_masked_action_array_is_refused() -> None:
+    vector = IAPFNavVectorEnv(2)
+    vector.reset(seed=0)
+    positions = vector.positions
+    masked = np.ma.masked_array(np.full((2, 2), 0.5), mask=[[True, False], [False, False]])
+    with pytest.raises(ValueError, match=r"actions: expected a plain array, got a numpy masked"):
+        vector.step(masked)
+    np.testing.assert_array_equal(vector.positions, positions)
