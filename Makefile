@@ -7,7 +7,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 TORCH := torch==2.13.0
 
-.PHONY: demo test lint venv clean notebooks
+.PHONY: demo test test-rllib lint venv clean notebooks
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -27,6 +27,24 @@ test: venv
 	$(BIN)/pip install --quiet -e ".[test]"
 	$(BIN)/ruff check iapf_gym agents tests
 	$(BIN)/python -m pytest -q
+
+# RLlib PPO over the native vector env on a local Ray instance (tests/rllib, about 1-2 min): its
+# own venv, since ray[rllib] pins gymnasium (1.2.2 for ray 2.60) and the main venv runs the
+# newest; the project is installed with its dependencies, which accept that gymnasium
+RLLIB_VENV := .venv-rllib
+RLLIB_BIN := $(RLLIB_VENV)/bin
+RAY := ray[rllib]==2.60.1
+
+$(RLLIB_BIN)/python:
+	$(PYTHON) -m venv $(RLLIB_VENV)
+	$(RLLIB_BIN)/python -m pip install --quiet --upgrade pip
+
+test-rllib: $(RLLIB_BIN)/python
+	$(RLLIB_BIN)/pip install --quiet $(TORCH)
+	$(RLLIB_BIN)/pip install --quiet "$(RAY)"
+	$(RLLIB_BIN)/pip install --quiet -e . "pytest>=8" "$(RAY)"
+	$(RLLIB_BIN)/python -c "import gymnasium, ray; print('rllib venv: ray', ray.__version__, 'gymnasium', gymnasium.__version__)"
+	$(RLLIB_BIN)/python -m pytest -q -o addopts= tests/rllib
 
 # the three notebooks executed in place at full size, so that their committed outputs (tables and
 # figures) are those of the code and of the models now in models/; each runs from notebooks/, and

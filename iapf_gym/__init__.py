@@ -7,10 +7,17 @@ Importing the package registers the environments (idempotently)::
 
     env = gym.make("IAPF-Nav-v0")
 
+In a process that never imports the package (a Ray or RLlib worker, a spawned subprocess, a
+tool that takes an env id), a plain id is Gymnasium's ``NameNotFound``: Gymnasium 1.x has no
+env plugins (the ``gymnasium.envs`` entry points of 0.26 were removed in 1.0), so write the id
+with the package in front, ``gym.make("iapf_gym:IAPF-Nav-v0")`` (``make_vec`` too), and
+Gymnasium imports it, which registers the ids, before it looks the id up.
+
 The ids are registered without ``max_episode_steps``: the env truncates by itself at the
 scenario's step limit (``info["max_episode_steps"]``, see
 :meth:`iapf_gym.scenario.Scenario.max_episode_steps`), which Gymnasium's fixed ``TimeLimit``
-cannot express.
+cannot express. For the same reason ``gymnasium.wrappers.TimeAwareObservation`` refuses the
+env; :class:`iapf_gym.wrappers.TimeFeature` is the time feature that reads each episode's limit.
 """
 
 from __future__ import annotations
