@@ -22,11 +22,13 @@ demo: venv
 	$(BIN)/pip install --quiet -e ".[eval,render,rl]"
 	$(BIN)/iapf-nav compare --out results
 
+# the main suite, then the RLlib tests in their own venv (test-rllib, below)
 test: venv
 	$(BIN)/pip install --quiet $(TORCH)
 	$(BIN)/pip install --quiet -e ".[test]"
 	$(BIN)/ruff check iapf_gym agents tests
 	$(BIN)/python -m pytest -q
+	$(MAKE) test-rllib
 
 # RLlib PPO over the native vector env on a local Ray instance (tests/rllib, about 1-2 min): its
 # own venv, since ray[rllib] pins gymnasium (1.2.2 for ray 2.60) and the main venv runs the
@@ -59,4 +61,4 @@ lint: venv
 	$(BIN)/ruff check iapf_gym agents tests
 
 clean:
-	rm -rf $(VENV) results build *.egg-info
+	rm -rf $(VENV) $(RLLIB_VENV) results build *.egg-info
