@@ -19,7 +19,7 @@ This module imports stable-baselines3; import it lazily (the ``rl`` extra).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -96,14 +96,18 @@ class NativeVecEnv(VecEnv):
         actions, self._actions = self._actions, None
         observations, rewards, terminated, truncated, infos = self.vector_env.step(actions)
         dones = terminated | truncated
+        time_limits = (truncated & ~terminated).tolist()
         if self.full_infos:
             step_infos = [_row(infos, index, first_step=False)
                           for index in range(self.num_envs)]
-        else:
-            step_infos = _columns(infos, STEP_INFO_KEYS)
-        time_limits = (truncated & ~terminated).tolist()
-        for index, info in enumerate(step_infos):
-            info["TimeLimit.truncated"] = time_limits[index]
+            for index, info in enumerate(step_infos):
+                info["TimeLimit.truncated"] = time_limits[index]
+        else:  # one pass of plain Python values: this runs at every step for every env
+            step_infos = [{"is_success": success, "collision": collision,
+                           "TimeLimit.truncated": limit}
+                          for success, collision, limit in zip(
+                              infos["is_success"].tolist(), infos["collision"].tolist(),
+                              time_limits, strict=True)]
         if dones.any():
             final = infos["final_info"]
             for index in np.flatnonzero(dones):
@@ -210,13 +214,6 @@ class VecProximityPenalty(VecEnvWrapper):
         for info, value in zip(infos, penalty.tolist(), strict=True):
             info["proximity_penalty"] = value
         return observations, (rewards - penalty).astype(np.float32), dones, infos
-
-
-def _columns(infos: dict[str, Any], keys: Iterable[str]) -> list[dict[str, Any]]:
-    """Per-env dicts of the batched ``infos[key]`` for ``keys`` (as Python values)."""
-    columns = {key: infos[key].tolist() for key in keys}
-    return [dict(zip(columns, values, strict=True)) for values in zip(*columns.values(),
-                                                                      strict=True)]
 
 
 def _row(infos: dict[str, Any], index: int, first_step: bool = True) -> dict[str, Any]:
