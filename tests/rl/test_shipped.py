@@ -23,12 +23,14 @@ from agents.rl.memory import read_policy_meta  # noqa: E402
 ROOT = Path(__file__).resolve().parents[2]
 MODELS = ROOT / "models"
 SEEDS = range(10_000, 10_020)
-# issue 12's success targets [%] less 10 points, on the 20 seeds: ppo-guided on the four suites;
-# the first PPO (paper suite only) had 90% as its target
+# the success targets [%] less 10 points, on the 20 seeds: issue 12's for ppo-guided on the four
+# suites, the first PPO (paper suite only) had 90% as its target, issue 16's for ppo.zip
 FLOORS: dict[str, dict[str, float]] = {
     "ppo_guided.zip": {"IAPF-Nav-v0": 87.0, "IAPF-Nav-Trap-v0": 85.0,
                        "IAPF-Nav-Unknown-v0": 83.0, "IAPF-Nav-Dynamic-v0": 80.0},
     "ppo_iapf_nav.zip": {"IAPF-Nav-v0": 80.0},
+    # issue 16's plain PPO on the mixture: paper >= 95%, trap >= 85%, dynamic >= 90%, less 10
+    "ppo.zip": {"IAPF-Nav-v0": 85.0, "IAPF-Nav-Trap-v0": 75.0, "IAPF-Nav-Dynamic-v0": 80.0},
 }
 # the PPO models on the mixture miss their target (paper >= 93%) by more than 10 points (see the
 # README): what is asserted for them is a regression floor instead, their success on these 20
