@@ -71,19 +71,22 @@ def _run_train(command: list[str], record: Path, timesteps: int) -> tuple[float,
     return max(trained, timesteps) / wall, float(match.group(1).replace(",", ""))
 
 
-def _env_rate(env_id: str, n_envs: int, timesteps: int, seed: int) -> float:
-    """The native vector env's env-steps/s at ``n_envs`` under random actions."""
+def env_rate(env_id: str, n_envs: int, timesteps: int, seed: int,
+             autoreset_mode: str = "SameStep", warm_up: bool = True) -> float:
+    """The native vector env's env-steps/s at ``n_envs`` under random actions, over
+    ``timesteps // n_envs`` batched steps (after a tenth as many untimed ones with
+    ``warm_up``: first allocations, compiled kernels). ``autoreset_mode``: ``"SameStep"``, what
+    stable-baselines3 training runs, or ``"NextStep"``, what RLlib's env runner runs."""
     import gymnasium as gym
-    from gymnasium.vector import AutoresetMode
 
     import iapf_gym  # noqa: F401  (registers the envs)
 
     env = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point",
-                       autoreset_mode=AutoresetMode.SAME_STEP)
+                       autoreset_mode=autoreset_mode)
     steps = max(1, timesteps // n_envs)
     actions = np.random.default_rng(seed).uniform(-1.0, 1.0, size=(steps, n_envs, 2))
     env.reset(seed=seed)
-    for action in actions[: max(1, steps // 10)]:  # warm-up: first allocations, kernels
+    for action in actions[: max(1, steps // 10)] if warm_up else ():
         env.step(action)
     start = time.perf_counter()
     for action in actions:
@@ -132,7 +135,7 @@ def bench_train(env_id: str = "IAPF-Nav-v0", timesteps: int = 1_000_000, repeats
                     out.with_suffix(".md"), timesteps)
                 rounds[name].append(whole)
                 rounds[f"{name}_train"].append(trained)
-            rounds["env"].append(_env_rate(env_id, n_envs, timesteps, seed + repeat))
+            rounds["env"].append(env_rate(env_id, n_envs, timesteps, seed + repeat))
     medians = {key: statistics.median(values) for key, values in rounds.items()}
     return {
         "env_id": env_id, "guided": guided, "timesteps": timesteps, "repeats": repeats,

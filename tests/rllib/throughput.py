@@ -17,25 +17,18 @@ from __future__ import annotations
 import argparse
 import time
 
-import gymnasium as gym
-import numpy as np
 import ray
 import torch
 from ray.rllib.algorithms.ppo import PPOConfig
 
 import iapf_gym  # noqa: F401
+from agents.bench.train import env_rate
 
 
 def _native_rate(num_envs: int, steps: int) -> float:
-    envs = gym.make_vec("IAPF-Nav-v0", num_envs=num_envs, vectorization_mode="vector_entry_point")
-    envs.reset(seed=0)
-    actions = np.random.default_rng(0).uniform(-1, 1, (steps, num_envs, 2)).astype(np.float32)
-    start = time.perf_counter()
-    for action in actions:
-        envs.step(action)
-    elapsed = time.perf_counter() - start
-    envs.close()
-    return steps * num_envs / elapsed
+    """The native env alone on RLlib's autoreset (NEXT_STEP), as ``bench train`` times it."""
+    return env_rate("IAPF-Nav-v0", num_envs, steps * num_envs, seed=0,
+                    autoreset_mode="NextStep", warm_up=False)
 
 
 def _train_rate(config: PPOConfig, iterations: int) -> tuple[float, float]:
