@@ -26,11 +26,15 @@ Random numbers
 The numbers come from the env's own seeded generator without drawing from it: at every reset
 the env spawns a child of its generator's seed sequence (``np_random.bit_generator.seed_seq``)
 and takes a 64-bit episode key from it, so the scenarios drawn by ``np_random`` are the same
-with and without noise. Each value is then a counter-based hash (splitmix64) of the episode
-key, the step, the beam and the draw: a pure function of integers, computed for all envs of a
-vector env in a few array operations (one generator call per env and step would cost more than
-the step itself), and the same numbers in env ``i`` of a vector env as in a single env with the
-same seed, bit for bit.
+with and without noise. Each beam's randomness at each step is then one 64-bit counter-based
+hash (splitmix64) of the episode key, the step and the beam, cut into four 16-bit fields: the
+Gaussian error (an index into a table of the 65,536 standard-normal quantiles
+``ndtri((i + 0.5) / 65536)``, rescaled to unit variance: a normal truncated at 4.3 sigma), the
+dropout and spurious draws (uniform on multiples of 1/65,536, so probabilities count in those
+steps) and the spurious range. Pure integer arithmetic and a table look-up: the same bits for
+env ``i`` of a vector env as for a single env with the same seed, whatever the batch, and the
+whole batch in a few array operations (a generator call per env and step would cost more than
+the step; measured, the "realistic" preset adds about 10% to a 64-env vector step).
 """
 
 from __future__ import annotations
@@ -41,6 +45,7 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 import numpy as np
+from scipy.special import ndtri
 
 __all__ = ["ACTUATION_PRESETS", "SENSOR_PRESETS", "ActuationNoise", "SensorNoise",
            "apply_actuation_noise", "apply_sensor_noise", "episode_key", "parse_actuation_noise",
@@ -49,14 +54,14 @@ __all__ = ["ACTUATION_PRESETS", "SENSOR_PRESETS", "ActuationNoise", "SensorNoise
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _MIX_1 = np.uint64(0xBF58476D1CE4E5B9)
 _MIX_2 = np.uint64(0x94D049BB133111EB)
-_SHIFT_30, _SHIFT_27, _SHIFT_31 = np.uint64(30), np.uint64(27), np.uint64(31)
-_SHIFT_11 = np.uint64(11)
-_UNIT = 1.0 / float(1 << 53)  # 53 random bits to a double in [0, 1)
-#: draws per beam and step: two for the Gaussian (Box-Muller), dropout, spurious, its range
-_SENSOR_DRAWS = 5
-#: draws per step of the actuation noise: two Gaussians (Box-Muller pairs)
-_ACTUATION_DRAWS = 4
-_ACTUATION_STREAM = np.uint64(1 << 62)  # keeps the actuation counters apart from the lidar's
+_SHIFT_16, _SHIFT_27, _SHIFT_30, _SHIFT_31, _SHIFT_32, _SHIFT_48 = (
+    np.uint64(16), np.uint64(27), np.uint64(30), np.uint64(31), np.uint64(32), np.uint64(48))
+_FIELD = np.uint64(0xFFFF)  # one 16-bit field of a hash
+_LEVELS = 1 << 16
+#: the standard-normal quantiles at (i + 0.5) / 65536, rescaled to unit variance
+_NORMAL_TABLE = ndtri((np.arange(_LEVELS) + 0.5) / _LEVELS)
+_NORMAL_TABLE /= np.sqrt(np.mean(_NORMAL_TABLE * _NORMAL_TABLE))
+_ACTUATION_STREAM = np.uint64(1 << 63)  # keeps the actuation counters apart from the lidar's
 
 
 def _probability(value: float, name: str) -> float:
@@ -191,20 +196,27 @@ def episode_key(rng: np.random.Generator) -> np.uint64:
     return np.uint64(sequence.spawn(1)[0].generate_state(1, np.uint64)[0])
 
 
-def _uniform(keys: np.ndarray, counters: np.ndarray) -> np.ndarray:
-    """splitmix64 of ``key + counter * golden`` to doubles in [0, 1); keys (N, 1), counters
-    broadcast against them. Pure integer arithmetic: the same bits for any batch shape."""
+def _hash(keys: np.ndarray, counters: np.ndarray) -> np.ndarray:
+    """splitmix64 of ``key + (counter + 1) * golden``; keys (N, 1) broadcast against counters.
+    Integer arithmetic only (wrapping), so the bits do not depend on the batch."""
     with np.errstate(over="ignore"):
         z = keys + (counters + np.uint64(1)) * _GOLDEN
-        z = (z ^ (z >> _SHIFT_30)) * _MIX_1
-        z = (z ^ (z >> _SHIFT_27)) * _MIX_2
-        z = z ^ (z >> _SHIFT_31)
-    return (z >> _SHIFT_11).astype(np.float64) * _UNIT
+        z ^= z >> _SHIFT_30
+        z *= _MIX_1
+        z ^= z >> _SHIFT_27
+        z *= _MIX_2
+        z ^= z >> _SHIFT_31
+    return z
 
 
-def _gaussian(u1: np.ndarray, u2: np.ndarray) -> np.ndarray:
-    """Box-Muller: standard normals from two uniforms in [0, 1)."""
-    return np.sqrt(-2.0 * np.log1p(-u1)) * np.cos((2.0 * math.pi) * u2)
+def _threshold(probability: float) -> np.uint64:
+    """A 16-bit field is below this with ``probability`` (rounded to a multiple of 1/65536)."""
+    return np.uint64(round(probability * _LEVELS))
+
+
+def _fraction(field: np.ndarray) -> np.ndarray:
+    """A 16-bit field to a double in (0, 1)."""
+    return (field.astype(np.float64) + 0.5) * (1.0 / _LEVELS)
 
 
 def apply_sensor_noise(ranges: np.ndarray, noise: SensorNoise, keys: np.ndarray,
@@ -213,24 +225,42 @@ def apply_sensor_noise(ranges: np.ndarray, noise: SensorNoise, keys: np.ndarray,
 
     :param keys: (N,) uint64 episode keys (:func:`episode_key`).
     :param steps: (N,) the step each scan belongs to (0 at reset).
-    :param max_range: [m] the "no return" reading.
+    :param max_range: [m] the "no return" reading (a true range of ``max_range`` or more is
+        no return).
     """
     ranges = np.asarray(ranges, dtype=np.float64)
     n_envs, n_beams = ranges.shape
-    keys = np.asarray(keys, dtype=np.uint64).reshape(n_envs, 1)
-    base = (np.asarray(steps, dtype=np.uint64).reshape(n_envs, 1) * np.uint64(n_beams)
-            + np.arange(n_beams, dtype=np.uint64)[None, :]) * np.uint64(_SENSOR_DRAWS)
-    has_return = ranges < max_range
-    out = ranges.copy()
+    counters = (np.asarray(steps, dtype=np.uint64).reshape(n_envs, 1) * np.uint64(n_beams)
+                + np.arange(n_beams, dtype=np.uint64)[None, :])
+    z = _hash(np.asarray(keys, dtype=np.uint64).reshape(n_envs, 1), counters)
+    no_return = ranges >= max_range
     if noise.range_std:
-        error = noise.range_std * _gaussian(_uniform(keys, base), _uniform(keys, base + 1))
-        out = np.where(has_return, np.clip(ranges + error, 0.0, max_range), out)
+        out = ranges + _scaled_table(noise.range_std)[(z & _FIELD).astype(np.intp)]
+        np.clip(out, 0.0, max_range, out=out)
+    else:
+        out = ranges.copy()
     if noise.dropout:
-        out = np.where(has_return & (_uniform(keys, base + 2) < noise.dropout), max_range, out)
+        no_return |= ((z >> _SHIFT_16) & _FIELD) < _threshold(noise.dropout)
+    np.copyto(out, max_range, where=no_return)
     if noise.spurious:
-        spurious = _uniform(keys, base + 3) < noise.spurious
-        out = np.where(spurious, _uniform(keys, base + 4) * ranges, out)
+        spurious = ((z >> _SHIFT_32) & _FIELD) < _threshold(noise.spurious)
+        if spurious.any():
+            out[spurious] = _fraction(z[spurious] >> _SHIFT_48) * np.minimum(
+                ranges[spurious], max_range)
     return out
+
+
+_SCALED: dict[float, np.ndarray] = {}
+
+
+def _scaled_table(std: float) -> np.ndarray:
+    """The normal table times ``std`` (cached: one multiply per configuration, not per scan)."""
+    table = _SCALED.get(std)
+    if table is None:
+        if len(_SCALED) > 64:
+            _SCALED.clear()
+        table = _SCALED[std] = _NORMAL_TABLE * std
+    return table
 
 
 def apply_actuation_noise(commands: np.ndarray, noise: ActuationNoise, keys: np.ndarray,
@@ -241,12 +271,9 @@ def apply_actuation_noise(commands: np.ndarray, noise: ActuationNoise, keys: np.
     """
     commands = np.asarray(commands, dtype=np.float64)
     n_envs = commands.shape[0]
-    keys = np.asarray(keys, dtype=np.uint64).reshape(n_envs, 1)
-    base = (np.asarray(steps, dtype=np.uint64).reshape(n_envs, 1) * np.uint64(_ACTUATION_DRAWS)
-            + np.array([0, 2], dtype=np.uint64)[None, :]) | _ACTUATION_STREAM
-    normal = _gaussian(_uniform(keys, base), _uniform(keys, base + 1))  # (N, 2)
-    if diff:
-        scale = np.array([noise.linear, noise.angular])[None, :] * np.abs(commands)
-    else:
-        scale = noise.linear * np.abs(commands)
-    return commands + scale * normal
+    counters = (np.asarray(steps, dtype=np.uint64).reshape(n_envs, 1) * np.uint64(2)
+                + np.array([0, 1], dtype=np.uint64)[None, :]) | _ACTUATION_STREAM
+    z = _hash(np.asarray(keys, dtype=np.uint64).reshape(n_envs, 1), counters)
+    normal = _NORMAL_TABLE[(z & _FIELD).astype(np.intp)]  # (N, 2)
+    relative = np.array([noise.linear, noise.angular if diff else noise.linear])
+    return commands + relative[None, :] * np.abs(commands) * normal
