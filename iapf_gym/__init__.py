@@ -27,6 +27,7 @@ from gymnasium.envs.registration import register, registry
 from iapf_gym.difficulty import difficulty
 from iapf_gym.env import IAPFNavEnv, resolve_scenario
 from iapf_gym.generators import GENERATORS, is_solvable
+from iapf_gym.kinematics import DriveLimits
 from iapf_gym.rewards import RewardWeights
 from iapf_gym.scenario import MAX_OBSTACLES, MAX_WORLD_SIDE, MIN_EPISODE_STEPS, Obstacle, Scenario
 
@@ -48,28 +49,44 @@ HARD_ENV_IDS: dict[str, str] = {
     "IAPF-Nav-Maze-v0": "maze",
     "IAPF-Nav-Crowd-v0": "crowd",
     "IAPF-Nav-Large-v0": "large",
+    # the crowd suites (issue 21): many, or fast, movers blind to the robot
+    "IAPF-Nav-DenseCrowd-v0": "dense_crowd",
+    "IAPF-Nav-Crossing-v0": "crossing",
+}
+
+#: the standard suites with the differential-drive robot (issue 19, :mod:`iapf_gym.kinematics`):
+#: registered with ``kinematics="diff"``; every other id takes ``kinematics="diff"`` as a kwarg
+DIFF_ENV_IDS: dict[str, str] = {
+    "IAPF-Nav-Diff-v0": "paper",
+    "IAPF-Nav-Trap-Diff-v0": "trap",
+    "IAPF-Nav-Unknown-Diff-v0": "unknown",
+    "IAPF-Nav-Dynamic-Diff-v0": "dynamic",
 }
 
 
 def _register() -> None:
-    for env_id, generator in {**ENV_IDS, **HARD_ENV_IDS}.items():
+    for env_id, generator in {**ENV_IDS, **HARD_ENV_IDS, **DIFF_ENV_IDS}.items():
         if env_id in registry:
             continue
+        kwargs: dict[str, str] = {"scenario": generator}
+        if env_id in DIFF_ENV_IDS:
+            kwargs["kinematics"] = "diff"
         # no max_episode_steps: the step limit is the scenario's, applied by the env itself
         register(id=env_id, entry_point="iapf_gym.env:IAPFNavEnv",
-                 vector_entry_point="iapf_gym.vector:IAPFNavVectorEnv",
-                 kwargs={"scenario": generator})
+                 vector_entry_point="iapf_gym.vector:IAPFNavVectorEnv", kwargs=kwargs)
 
 
 _register()
 
 __all__ = [
+    "DIFF_ENV_IDS",
     "ENV_IDS",
     "GENERATORS",
     "HARD_ENV_IDS",
     "MAX_OBSTACLES",
     "MAX_WORLD_SIDE",
     "MIN_EPISODE_STEPS",
+    "DriveLimits",
     "IAPFNavEnv",
     "Obstacle",
     "RewardWeights",

@@ -10,8 +10,9 @@ from typing import Any, ClassVar, SupportsFloat
 import gymnasium as gym
 import numpy as np
 
-from iapf_gym import episode
+from iapf_gym import episode, kinematics
 from iapf_gym.generators import GENERATORS
+from iapf_gym.kinematics import DriveLimits
 from iapf_gym.rewards import RewardWeights, zero_terms
 from iapf_gym.scenario import Scenario
 from iapf_gym.sensors import Lidar, LidarConfig
@@ -75,6 +76,15 @@ def _positive_integer(value: Any, name: str) -> int:
     return int(value)
 
 
+def _kinematics(value: Any) -> str:
+    return kinematics.check_kinematics(value)
+
+
+def kinematics_max_accel(value: Any) -> float | None:
+    """The holonomic ``max_accel`` kwarg checked (None: off)."""
+    return kinematics.parse_max_accel(value)
+
+
 def _checked_seed(seed: Any, name: str = "seed") -> int | None:
     """``seed`` as Gymnasium takes it: None or a non-negative int (numpy integers too).
 
@@ -89,14 +99,26 @@ def _checked_seed(seed: Any, name: str = "seed") -> int | None:
     return int(seed)
 
 
+def check_scenario_kinematics(scenario: Scenario, config: WorldConfig, explicit: bool) -> None:
+    """A scenario meant for another robot than the env's is an error, unless the env's
+    ``kinematics`` kwarg was given (it overrides the scenario's key)."""
+    if not explicit and scenario.kinematics is not None \
+            and scenario.kinematics != config.kinematics:
+        raise ValueError(f"scenario.kinematics: expected {config.kinematics!r} (the env's robot) "
+                         f"or none, got {scenario.kinematics!r}; pass kinematics= to the env to "
+                         f"override it")
+
+
 def reset_source(options: Mapping[str, Any] | None, generator: str | None,
-                 fixed: Scenario | None, config: WorldConfig
+                 fixed: Scenario | None, config: WorldConfig, explicit: bool = True
                  ) -> tuple[str | None, Scenario | None, World | None]:
     """The next episode's source from ``reset``'s ``options``, checked, touching no state:
     ``(generator, None, None)`` for a generated scenario, else ``(None, scenario, its World)``.
 
     :param generator: the env's generator name (``None`` for a fixed scenario).
     :param fixed: the env's fixed scenario (``None`` for a generator).
+    :param explicit: whether the env's kinematics was given as a kwarg (see
+        :func:`check_scenario_kinematics`).
     """
     if options is None:
         options = {}
@@ -109,6 +131,8 @@ def reset_source(options: Mapping[str, Any] | None, generator: str | None,
         generator, scenario = _generator_or_scenario(options["scenario"])
     else:
         generator, scenario = generator, fixed
+    if scenario is not None:
+        check_scenario_kinematics(scenario, config, explicit)
     world = None if scenario is None else World(scenario, config)
     return generator, scenario, world
 
@@ -228,28 +252,56 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
 
     def __init__(self, render_mode: str | None = None, scenario: ScenarioSource = "paper",
-                 n_beams: int = 32, max_range: float = 5.0, max_speed: float = 1.0,
+                 n_beams: int = 32, max_range: float = 5.0, max_speed: float | None = None,
                  dt: float = 0.1, physics_dt: float = 0.005,
-                 reward_weights: RewardWeights | None = None) -> None:
+                 reward_weights: RewardWeights | None = None, kinematics: str | None = None,
+                 drive_limits: DriveLimits | Mapping[str, Any] | None = None,
+                 max_accel: float | None = None) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode: expected one of {self.metadata['render_modes']} or "
                              f"None, got {render_mode!r}")
         self.render_mode = render_mode
         n_beams = _positive_integer(n_beams, "n_beams")
         max_range = _positive_number(max_range, "max_range")
-        self.world_config = WorldConfig(max_speed=_positive_number(max_speed, "max_speed"),
+        self._generator, self._fixed_scenario = _generator_or_scenario(scenario)
+        self._kinematics_explicit = kinematics is not None
+        if kinematics is None:
+            fixed = self._fixed_scenario
+            kinematics = fixed.kinematics if fixed is not None and fixed.kinematics else "holonomic"
+        kinematics = _kinematics(kinematics)
+        if kinematics == "diff":
+            if max_speed is not None:
+                raise ValueError(f"max_speed: expected None for the diff robot (its top speed is "
+                                 f"drive_limits.max_forward_speed), got {max_speed!r}")
+            limits: DriveLimits | None = DriveLimits.parse(drive_limits)
+            assert limits is not None
+            top_speed = limits.max_forward_speed
+        else:
+            if drive_limits is not None:
+                raise ValueError(f"drive_limits: expected None for the holonomic robot (pass "
+                                 f"kinematics='diff'), got {drive_limits!r}")
+            limits = None
+            top_speed = 1.0 if max_speed is None else _positive_number(max_speed, "max_speed")
+        self.world_config = WorldConfig(max_speed=top_speed,
                                         control_dt=_positive_number(dt, "dt"),
-                                        physics_dt=_positive_number(physics_dt, "physics_dt"))
+                                        physics_dt=_positive_number(physics_dt, "physics_dt"),
+                                        kinematics=kinematics, drive_limits=limits,
+                                        max_accel=kinematics_max_accel(max_accel))
         self.lidar = Lidar(LidarConfig(n_beams=n_beams, max_range=max_range))
         self.reward_weights = reward_weights if reward_weights is not None else RewardWeights()
         if not isinstance(self.reward_weights, RewardWeights):
             raise ValueError(f"reward_weights: expected RewardWeights, got "
                              f"{type(self.reward_weights).__name__}")
-        self._generator, self._fixed_scenario = _generator_or_scenario(scenario)
         if self._fixed_scenario is not None:
+            check_scenario_kinematics(self._fixed_scenario, self.world_config,
+                                      self._kinematics_explicit)
             World(self._fixed_scenario, self.world_config)  # validate now, not at reset
 
-        self.observation_space = episode.observation_space(n_beams)
+        if self.world_config.diff:
+            assert limits is not None
+            self.observation_space = episode.diff_observation_space(n_beams, limits)
+        else:
+            self.observation_space = episode.observation_space(n_beams)
         self.action_space = episode.action_space()
 
         self._world: World | None = None
@@ -299,7 +351,8 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
         # validate everything before touching any state: a rejected reset changes nothing
         self._require_open("reset")
         seed = _checked_seed(seed)
-        source = reset_source(options, self._generator, self._fixed_scenario, self.world_config)
+        source = reset_source(options, self._generator, self._fixed_scenario, self.world_config,
+                              self._kinematics_explicit)
         super().reset(seed=seed)
         scenario, world = start_episode(*source, self.np_random, self.world_config)
         self._scenario, self._world = scenario, world
@@ -309,7 +362,7 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
         self._distance = float(episode.goal_distance(*position, *scenario.goal))
         self._trajectory = [(float(position[0]), float(position[1]))]
         observation = self._observe(world, position, world.velocity)
-        info = self._info(position, world.velocity, False, False, zero_terms())
+        info = self._info(world, position, world.velocity, False, False, zero_terms())
         info.update(episode.reset_info(scenario, self.lidar, self.world_config,
                                        self._max_episode_steps))
         if self.render_mode == "human":
@@ -333,7 +386,7 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
         self._distance = distance
         self._trajectory.append((float(position[0]), float(position[1])))
         observation = self._observe(world, position, velocity)
-        info = self._info(position, velocity, reached, collided, terms)
+        info = self._info(world, position, velocity, reached, collided, terms)
         if self.render_mode == "human":
             self.render()
         truncated = episode.truncation(self._elapsed_steps, self._max_episode_steps)
@@ -348,9 +401,10 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
 
             self._renderer = Renderer(self.render_mode, fps=self.metadata["render_fps"])
         world = self._require_world()
+        angles = self.lidar.angles + world.heading if self.world_config.diff else self.lidar.angles
         return self._renderer.draw(
             scenario=self.scenario, obstacles=world.obstacles(), position=world.position,
-            lidar_ranges=self._ranges, lidar_angles=self.lidar.angles,
+            lidar_ranges=self._ranges, lidar_angles=angles,
             trajectory=self.trajectory)
 
     def close(self) -> None:
@@ -372,7 +426,9 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._world
 
     def _velocity_command(self, action: np.ndarray) -> tuple[float, float]:
-        """Validate an action and map it to a velocity [m/s] (clip, scale, cap the speed)."""
+        """Validate an action and map it to the command the world applies: a velocity [m/s]
+        (clip, scale, cap the speed, then ``max_accel``), or the diff robot's rate-limited (v,
+        w) (:func:`iapf_gym.kinematics.diff_applied`)."""
         if np.ma.isMaskedArray(action):
             raise ValueError("action: expected a plain array, got a numpy masked array (its "
                              "mask would be ignored); pass action.filled(value) instead")
@@ -388,10 +444,29 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
         x, y = float(array[0]), float(array[1])
         if not (math.isfinite(x) and math.isfinite(y)):
             raise ValueError(f"action: expected finite numbers, got {[x, y]}")
-        return episode.velocity_command(x, y, self.world_config.max_speed)
+        config = self.world_config
+        previous = self._require_world().command
+        if config.drive_limits is not None:
+            return kinematics.diff_applied(x, y, previous[0], previous[1], config.drive_limits,
+                                           config.control_dt)
+        command = episode.velocity_command(x, y, config.max_speed)
+        if config.max_accel is not None:
+            return kinematics.accel_limit(command[0], command[1], previous[0], previous[1],
+                                          config.max_accel * config.control_dt)
+        return command
 
     def _observe(self, world: World, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         scenario = world.scenario
+        limits = self.world_config.drive_limits
+        if limits is not None:
+            heading = world.heading
+            rotation = (math.cos(heading), math.sin(heading))
+            self._ranges = self.lidar.scan(position, world.obstacles(), scenario.size, rotation)
+            goal_x, goal_y = scenario.goal
+            return episode.write_diff_observation(
+                np.empty(self.observation_space.shape, dtype=np.float32),
+                (goal_x - position[0], goal_y - position[1]), rotation, world.command,
+                self._ranges, scenario.size, limits, self.lidar.max_range)
         self._ranges = self.lidar.scan(position, world.obstacles(), scenario.size)
         goal_x, goal_y = scenario.goal
         return episode.write_observation(
@@ -399,10 +474,15 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
             (goal_x - position[0], goal_y - position[1]), (velocity[0], velocity[1]),
             self._ranges, scenario.size, self.world_config.max_speed, self.lidar.max_range)
 
-    def _info(self, position: np.ndarray, velocity: np.ndarray, reached: bool, collided: bool,
-              terms: dict[str, float]) -> dict[str, Any]:
-        return {"is_success": reached, "collision": collided, "position": position,
+    def _info(self, world: World, position: np.ndarray, velocity: np.ndarray, reached: bool,
+              collided: bool, terms: dict[str, float]) -> dict[str, Any]:
+        info = {"is_success": reached, "collision": collided, "position": position,
                 "velocity": velocity, "distance_to_goal": self._distance, "reward_terms": terms}
+        if self.world_config.diff:
+            info.update(episode.diff_info(world.heading, world.command))
+        elif self.world_config.max_accel is not None:
+            info["applied_command"] = np.array(world.command, dtype=np.float64)
+        return info
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()

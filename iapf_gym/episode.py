@@ -21,17 +21,27 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from iapf_gym.kinematics import DriveLimits, wrap_angle
 from iapf_gym.rewards import RewardWeights
 from iapf_gym.scenario import Scenario
 from iapf_gym.sensors import Lidar
 from iapf_gym.world import WorldConfig
 
 OBSERVATION_HEAD = 4  # goal offset (2) and velocity (2) come before the lidar ranges
+#: the diff robot's: goal offset in its frame (2), v, w, cos and sin of the heading
+DIFF_OBSERVATION_HEAD = 6
 
 
 def observation_space(n_beams: int) -> spaces.Box:
     """The observation space of one robot: ``Box(float32, (4 + n_beams,))``."""
     low = np.concatenate((np.full(OBSERVATION_HEAD, -1.0), np.zeros(n_beams)))
+    return spaces.Box(low.astype(np.float32), np.ones_like(low, np.float32), dtype=np.float32)
+
+
+def diff_observation_space(n_beams: int, limits: DriveLimits) -> spaces.Box:
+    """The diff robot's observation space: ``Box(float32, (6 + n_beams,))`` (see the env)."""
+    low = np.concatenate(([-1.0, -1.0, -limits.max_reverse_speed / limits.max_forward_speed,
+                           -1.0, -1.0, -1.0], np.zeros(n_beams)))
     return spaces.Box(low.astype(np.float32), np.ones_like(low, np.float32), dtype=np.float32)
 
 
@@ -105,6 +115,32 @@ def write_observation(out: np.ndarray, goal_offset: tuple[Any, Any],
     return out
 
 
+def write_diff_observation(out: np.ndarray, goal_offset: tuple[Any, Any],
+                           rotation: tuple[Any, Any], command: tuple[Any, Any],
+                           ranges: np.ndarray, size: tuple[Any, Any], limits: DriveLimits,
+                           max_range: float) -> np.ndarray:
+    """Fill ``out`` (``(6 + n_beams,)`` float32, or ``(N, 6 + n_beams)``) for the diff robot:
+    the goal offset in the robot's frame (x forward, y left) over the world's diagonal, v over
+    ``max_forward_speed``, w over ``max_turn_rate``, cos and sin of the heading, the lidar
+    ranges (robot-frame beams) over ``max_range``.
+
+    :param goal_offset: goal minus robot centre [m], world x and y (floats or arrays).
+    :param rotation: cos and sin of the heading.
+    :param command: the applied (v [m/s], w [rad/s]).
+    """
+    cos, sin = rotation
+    offset_x, offset_y = goal_offset
+    diagonal = _sqrt(size[0] * size[0] + size[1] * size[1])
+    out[..., 0] = _clip((offset_x * cos + offset_y * sin) / diagonal, -1.0, 1.0)
+    out[..., 1] = _clip((offset_y * cos - offset_x * sin) / diagonal, -1.0, 1.0)
+    out[..., 2] = _clip(command[0] / limits.max_forward_speed, -1.0, 1.0)
+    out[..., 3] = _clip(command[1] / limits.max_turn_rate, -1.0, 1.0)
+    out[..., 4] = cos
+    out[..., 5] = sin
+    out[..., DIFF_OBSERVATION_HEAD:] = ranges / max_range
+    return out
+
+
 def outcome(distance: Any, goal_tolerance: Any, collided: Any) -> tuple[Any, Any]:
     """``(reached, terminated)``: the goal is reached when the centre is within the tolerance
     and there was no collision; the episode terminates on either."""
@@ -159,10 +195,24 @@ def step_info(position: Any, velocity: Any, distance: Any, reached: Any, collide
             "velocity": velocity, "distance_to_goal": distance, "reward_terms": dict(terms)}
 
 
+def diff_info(heading: Any, command: tuple[Any, Any]) -> dict[str, Any]:
+    """The diff robot's extra per-step ``info``: the heading wrapped to [-pi, pi) and the
+    applied (v, w), ``(2,)`` or ``(N, 2)``."""
+    if isinstance(heading, np.ndarray):
+        return {"heading": wrap_angle(heading), "applied_command": np.column_stack(command)}
+    return {"heading": float(wrap_angle(heading)),
+            "applied_command": np.array(command, dtype=np.float64)}
+
+
 def reset_info(scenario: Scenario, lidar: Lidar, world_config: WorldConfig,
                max_episode_steps: int) -> dict[str, Any]:
     """The keys that only the reset ``info`` has: the episode's constants for planners."""
-    return {
+    extra: dict[str, Any] = {"kinematics": world_config.kinematics}
+    if world_config.drive_limits is not None:
+        extra["drive_limits"] = world_config.drive_limits.to_dict()
+    if world_config.max_accel is not None:
+        extra["max_accel"] = world_config.max_accel
+    return {**extra, **{
         "scenario": scenario,
         "known_obstacles": scenario.known_static_obstacles(),
         "start": np.array(scenario.start),
@@ -175,4 +225,4 @@ def reset_info(scenario: Scenario, lidar: Lidar, world_config: WorldConfig,
         "max_speed": world_config.max_speed,
         "dt": world_config.control_dt,
         "max_episode_steps": max_episode_steps,
-    }
+    }}

@@ -35,6 +35,10 @@ the limit is the rule of :meth:`Scenario.max_episode_steps`: the larger of
 the straight start-goal distance takes at the robot's top speed, so that a long scenario is
 never impossible by rule.
 
+The optional key ``kinematics`` (``"holonomic"`` or ``"diff"``) names the robot the scenario is
+meant for (an env's ``kinematics`` kwarg overrides it), and ``start_heading`` [rad] the diff
+robot's initial heading (default: toward the goal); see :mod:`iapf_gym.kinematics`.
+
 Limits, each a ``ValueError`` naming the field: every side at most ``MAX_WORLD_SIDE``
 (1,000 m), at most ``MAX_OBSTACLES`` (10,000) obstacles, a file of at most ``MAX_FILE_BYTES``
 (16 MiB), ``max_steps`` at most ``MAX_STEPS`` (10^9), every obstacle reaching into the world (its
@@ -75,8 +79,10 @@ CROWD_LIMITS: dict[str, tuple[float, float]] = {
 }
 
 _SCENARIO_KEYS = {"name", "size", "robot_radius", "start", "goal", "goal_tolerance", "obstacles",
-                  "crowd", "max_steps"}
-_REQUIRED_SCENARIO_KEYS = _SCENARIO_KEYS - {"goal_tolerance", "crowd", "max_steps"}
+                  "crowd", "max_steps", "kinematics", "start_heading"}
+_REQUIRED_SCENARIO_KEYS = _SCENARIO_KEYS - {"goal_tolerance", "crowd", "max_steps", "kinematics",
+                                            "start_heading"}
+SCENARIO_KINEMATICS = ("holonomic", "diff")  # iapf_gym.kinematics.KINEMATICS
 _OBSTACLE_KEYS = {"center", "radius", "known", "velocity", "goals"}
 
 
@@ -264,6 +270,11 @@ class Scenario:
 
     :param max_steps: the episode's step limit, or None (default) for the rule of
         :meth:`max_episode_steps`.
+    :param kinematics: the robot this scenario is meant for, ``"holonomic"`` or ``"diff"``, or
+        None (default: the env's, holonomic unless told); an env's ``kinematics`` kwarg
+        overrides it.
+    :param start_heading: the diff robot's initial heading [rad], or None (default: toward the
+        goal); the holonomic robot has no heading and ignores it.
     """
 
     name: str
@@ -275,6 +286,8 @@ class Scenario:
     goal_tolerance: float = DEFAULT_GOAL_TOLERANCE
     crowd: CrowdParams | None = None
     max_steps: int | None = None
+    kinematics: str | None = None
+    start_heading: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str):
@@ -299,6 +312,12 @@ class Scenario:
             if self.max_steps > MAX_STEPS:
                 raise ValueError(f"max_steps: expected at most MAX_STEPS={MAX_STEPS}, got "
                                  f"{self.max_steps}")
+        if self.kinematics is not None and (not isinstance(self.kinematics, str)
+                                            or self.kinematics not in SCENARIO_KINEMATICS):
+            raise ValueError(f"kinematics: expected one of {list(SCENARIO_KINEMATICS)} or None, "
+                             f"got {self.kinematics!r}")
+        if self.start_heading is not None:
+            set_(self, "start_heading", _number(self.start_heading, "start_heading"))
         if self.crowd is not None and not isinstance(self.crowd, CrowdParams):
             raise ValueError(f"crowd: expected CrowdParams or None, got "
                              f"{type(self.crowd).__name__}")
@@ -376,6 +395,10 @@ class Scenario:
             data["crowd"] = self.crowd.to_dict()
         if self.max_steps is not None:
             data["max_steps"] = self.max_steps
+        if self.kinematics is not None:
+            data["kinematics"] = self.kinematics
+        if self.start_heading is not None:
+            data["start_heading"] = self.start_heading
         return data
 
     # -- episode limit -----------------------------------------------------------------------
@@ -430,7 +453,10 @@ class Scenario:
                    goal_tolerance=data.get("goal_tolerance", DEFAULT_GOAL_TOLERANCE),
                    crowd=crowd,
                    max_steps=_count(data["max_steps"], "max_steps") if "max_steps" in data
-                   else None)
+                   else None,
+                   kinematics=data.get("kinematics"),
+                   start_heading=_number(data["start_heading"], "start_heading")
+                   if "start_heading" in data else None)
 
     @classmethod
     def from_json(cls, text: str) -> Scenario:

@@ -1,8 +1,12 @@
 """A 360-degree range sensor (lidar), closed-form, for one robot or a batch of them.
 
 Beams start at the robot's centre and point in fixed world-frame directions (the holonomic
-robot has no heading). Each beam returns the distance to the first obstacle surface or wall it
-meets, or ``max_range``. The sensor sees every obstacle: known, unknown and moving.
+robot has no heading), or, given the robot's rotation (cos, sin of its heading: the diff-drive
+robot), in robot-frame directions: beam ``i`` at the robot-frame angle ``2 pi i / n_beams``,
+beam 0 straight ahead. A rotated beam's direction is the fixed one rotated by products written
+out (``c * ux - s * uy``, ``s * ux + c * uy``), computed by numpy for both backends, so that the
+backends still agree bit for bit. Each beam returns the distance to the first obstacle surface
+or wall it meets, or ``max_range``. The sensor sees every obstacle: known, unknown and moving.
 
 A beam of unit direction ``d`` from ``o`` meets the circle of centre ``c`` and radius ``r`` at
 ``t = b - sqrt(b^2 - k)``, with ``b = d . (c - o)`` and ``k = |c - o|^2 - r^2`` (no return when
@@ -94,6 +98,7 @@ class Lidar:
         # the wall each beam meets on each axis, as a signed coordinate: +far or -near (0)
         self._wall_sign = np.where(self._toward_far_wall, 1.0, -1.0)
         self._kernel: Callable[..., None] | None = None
+        self._rotated_kernel: Callable[..., None] | None = None
         self._wall_size: tuple[float, float] | None = None
         self._wall_coordinate = np.zeros((2, config.n_beams))
 
@@ -104,6 +109,7 @@ class Lidar:
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_kernel"] = None  # a compiled function does not pickle; it is fetched again
+        state["_rotated_kernel"] = None
         return state
 
     def _walls(self, origins: np.ndarray, sizes: np.ndarray) -> np.ndarray:
@@ -127,14 +133,89 @@ class Lidar:
             hit[inside <= 0.0] = 0.0
         return hit
 
-    def scan(self, origin: np.ndarray, circles: np.ndarray, size: tuple[float, float]
-             ) -> np.ndarray:
+    def rotated_directions(self, cos: np.ndarray, sin: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The beam tables of N rotated robots: ``dx``, ``dy`` (N, n_beams), the inverse
+        absolute directions (N, 2, n_beams) and whether each beam heads to the far wall; a
+        rotation of 0 (cos 1, sin 0) gives the fixed beams' tables exactly.
+
+        :param cos: (N,) cosines of the headings; ``sin`` likewise.
+        """
+        c, s = cos[:, None], sin[:, None]
+        dx = c * self._dx - s * self._dy
+        dy = s * self._dx + c * self._dy
+        # as the fixed beams: the hits use the directions as computed, the walls a direction
+        # that is rounding noise (cos(pi / 2)) as none
+        directions = np.stack((dx, dy), axis=1)  # (N, 2, n)
+        directions[np.abs(directions) < 1e-15] = 0.0
+        with np.errstate(divide="ignore"):
+            inverse = 1.0 / np.abs(directions)
+        return dx, dy, inverse, directions > 0.0
+
+    def _scan_rotated(self, origins: np.ndarray, circles: np.ndarray, counts: np.ndarray,
+                      sizes: np.ndarray, rotations: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """:meth:`scan_batch` for rotated robots: ``rotations`` (N, 2) cos, sin."""
+        dx, dy, inverse, toward = self.rotated_directions(
+            np.ascontiguousarray(rotations[:, 0]), np.ascontiguousarray(rotations[:, 1]))
+        max_range = float(self.config.max_range)
+        if self.backend == "numba":
+            if self._rotated_kernel is None:
+                self._rotated_kernel = _numba_rotated_kernel()
+            self._rotated_kernel(origins, circles, counts, sizes, dx, dy, inverse, toward,
+                                 max_range, CULL_MARGIN, out)
+            return out
+        wall_coordinate = np.where(toward, sizes[:, :, None], 0.0)  # (N, 2, n)
+        sign = np.where(toward, 1.0, -1.0)
+        ahead = (wall_coordinate - origins[:, :, None]) * sign * inverse
+        np.minimum(ahead[:, 0], ahead[:, 1], out=out)
+        np.minimum(out, max_range, out=out)
+        if circles.shape[1] == 0:
+            return out
+        offsets_x = circles[:, :, 0] - origins[:, 0:1]  # (N, M)
+        offsets_y = circles[:, :, 1] - origins[:, 1:2]
+        reach = max_range + circles[:, :, 2] + CULL_MARGIN
+        near = (offsets_x * offsets_x + offsets_y * offsets_y <= reach * reach) & (
+            np.arange(circles.shape[1]) < counts[:, None])
+        env_index, circle_index = np.nonzero(near)  # sorted by env
+        if len(env_index) == 0:
+            return out
+        px = offsets_x[env_index, circle_index]
+        py = offsets_y[env_index, circle_index]
+        radii = circles[env_index, circle_index, 2]
+        along = px[:, None] * dx[env_index] + py[:, None] * dy[env_index]  # (P, n)
+        inside = px * px + py * py - radii * radii
+        discriminant = along * along - inside[:, None]
+        hit = along - np.sqrt(np.maximum(discriminant, 0.0))
+        hit[(discriminant < 0.0) | (hit < 0.0)] = np.inf
+        if inside.min() <= 0.0:
+            hit[inside <= 0.0] = 0.0
+        starts = np.flatnonzero(np.r_[True, env_index[1:] != env_index[:-1]])
+        envs = env_index[starts]
+        out[envs] = np.minimum(out[envs], np.minimum.reduceat(hit, starts, axis=0))
+        return out
+
+    def scan(self, origin: np.ndarray, circles: np.ndarray, size: tuple[float, float],
+             rotation: tuple[float, float] | None = None) -> np.ndarray:
         """Ranges [m] from ``origin`` along every beam, float64 (n_beams,).
 
         :param origin: beam origin (the robot's centre), inside the world.
         :param circles: (M, 3) x, y, radius of every obstacle.
         :param size: the world's width and height; its walls bound every beam.
+        :param rotation: (cos, sin) of the robot's heading: beams in the robot's frame (always
+            the numpy arithmetic of :meth:`scan_batch`); None: fixed world-frame beams.
         """
+        if rotation is not None:
+            origin = np.asarray(origin, dtype=np.float64).reshape(1, 2)
+            out = np.empty((1, self.config.n_beams))
+            backend, self.backend = self.backend, "numpy"
+            try:
+                self._scan_rotated(origin, np.asarray(circles, np.float64).reshape(1, -1, 3),
+                                   np.array([len(circles)]),
+                                   np.array([size], dtype=np.float64),
+                                   np.array([rotation], dtype=np.float64), out)
+            finally:
+                self.backend = backend
+            return out[0]
         if self._wall_size != size:
             self._wall_size = size
             self._wall_coordinate = np.where(self._toward_far_wall,
@@ -150,7 +231,8 @@ class Lidar:
         return ranges
 
     def scan_batch(self, origins: np.ndarray, circles: np.ndarray, counts: np.ndarray,
-                   sizes: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+                   sizes: np.ndarray, out: np.ndarray | None = None,
+                   rotations: np.ndarray | None = None) -> np.ndarray:
         """Ranges [m] of N robots in N worlds, float64 (N, n_beams), with this lidar's backend.
 
         :param origins: (N, 2) beam origins.
@@ -158,10 +240,14 @@ class Lidar:
         :param counts: (N,) integer circle counts.
         :param sizes: (N, 2) world widths and heights.
         :param out: an optional (N, n_beams) float64 array to write into.
+        :param rotations: (N, 2) cos, sin of the robots' headings: beams in each robot's frame
+            (the diff robot); None: fixed world-frame beams.
         """
         n_envs = len(origins)
         if out is None:
             out = np.empty((n_envs, self.config.n_beams), dtype=np.float64)
+        if rotations is not None:
+            return self._scan_rotated(origins, circles, counts, sizes, rotations, out)
         if self.backend == "numba":
             if self._kernel is None:
                 self._kernel = _numba_kernel()
@@ -188,6 +274,7 @@ class Lidar:
 
 
 _KERNEL: Callable[..., None] | None = None
+_ROTATED_KERNEL: Callable[..., None] | None = None
 
 
 def _numba_kernel() -> Callable[..., None]:
@@ -198,6 +285,54 @@ def _numba_kernel() -> Callable[..., None]:
 
         _KERNEL = numba.njit(cache=True, nogil=True)(_scan_batch_loops)
     return _KERNEL
+
+
+def _numba_rotated_kernel() -> Callable[..., None]:
+    """The compiled batch scan of rotated robots (compiled once per process)."""
+    global _ROTATED_KERNEL
+    if _ROTATED_KERNEL is None:
+        import numba
+
+        _ROTATED_KERNEL = numba.njit(cache=True, nogil=True)(_scan_rotated_loops)
+    return _ROTATED_KERNEL
+
+
+def _scan_rotated_loops(origins: np.ndarray, circles: np.ndarray, counts: np.ndarray,
+                        sizes: np.ndarray, dx: np.ndarray, dy: np.ndarray, inverse: np.ndarray,
+                        toward_far_wall: np.ndarray, max_range: float, cull_margin: float,
+                        out: np.ndarray) -> None:  # pragma: no cover - runs compiled
+    """:meth:`Lidar._scan_rotated` as loops: per-env beam tables (N, n), (N, 2, n)."""
+    n_beams = dx.shape[1]
+    for env in range(origins.shape[0]):
+        ox, oy = origins[env, 0], origins[env, 1]
+        for beam in range(n_beams):
+            wall_x = sizes[env, 0] if toward_far_wall[env, 0, beam] else 0.0
+            wall_y = sizes[env, 1] if toward_far_wall[env, 1, beam] else 0.0
+            sign_x = 1.0 if toward_far_wall[env, 0, beam] else -1.0
+            sign_y = 1.0 if toward_far_wall[env, 1, beam] else -1.0
+            ahead_x = (wall_x - ox) * sign_x * inverse[env, 0, beam]
+            ahead_y = (wall_y - oy) * sign_y * inverse[env, 1, beam]
+            value = min(ahead_x, ahead_y)
+            out[env, beam] = min(value, max_range)
+        for index in range(counts[env]):
+            offset_x = circles[env, index, 0] - ox
+            offset_y = circles[env, index, 1] - oy
+            radius = circles[env, index, 2]
+            reach = max_range + radius + cull_margin
+            if offset_x * offset_x + offset_y * offset_y > reach * reach:
+                continue
+            inside = offset_x * offset_x + offset_y * offset_y - radius * radius
+            for beam in range(n_beams):
+                if inside <= 0.0:
+                    out[env, beam] = 0.0
+                    continue
+                along = offset_x * dx[env, beam] + offset_y * dy[env, beam]
+                discriminant = along * along - inside
+                if discriminant < 0.0:
+                    continue
+                hit = along - math.sqrt(discriminant)
+                if hit >= 0.0 and hit < out[env, beam]:
+                    out[env, beam] = hit
 
 
 def _scan_batch_loops(origins: np.ndarray, circles: np.ndarray, counts: np.ndarray,

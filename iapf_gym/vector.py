@@ -43,6 +43,12 @@ The reset-only info keys (``scenario``, ``start``, ``goal``, ``max_episode_steps
 with a mask that is true for the envs that started an episode in that call;
 ``known_obstacles``, whose row count differs between scenarios, is an object array.
 
+Kinematics: one robot per vector env (the ``kinematics`` kwarg, ``"holonomic"`` or
+``"diff"``, as for the single env); per-env sources that would mix the two are refused. For
+the diff robot the headings and turn rates are arrays too, and the free motion integrates them
+as pymunk does (a sub-step moves and turns the robot with the previous velocities, then sets
+``v * (cos, sin)`` of the new angle, with libm's cos and sin as pymunk's ``velocity_func``).
+
 Per-env suites: ``scenario`` may be a list of ``num_envs`` sources (generator names or
 scenarios), env ``i`` drawing every episode from its own: one batched vector env over a
 mixture of suites (the training mixtures of :mod:`agents.rl.envs`).
@@ -59,7 +65,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from iapf_gym import episode
+from iapf_gym import episode, kinematics
 from iapf_gym.env import IAPFNavEnv, _checked_seed, reset_source, start_episode
 from iapf_gym.rewards import zero_terms
 from iapf_gym.scenario import Scenario
@@ -146,6 +152,13 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         else:
             envs = [IAPFNavEnv(**env_kwargs)] * int(num_envs)
         prototype = envs[0]
+        for index, env in enumerate(envs):
+            if env.world_config != prototype.world_config:
+                raise ValueError(f"scenario[{index}]: expected the same robot in every env "
+                                 f"({prototype.world_config.kinematics!r}), got "
+                                 f"{env.world_config.kinematics!r}; mixed kinematics are not "
+                                 f"supported, pass kinematics= to choose one")
+        self._kinematics_explicit = prototype._kinematics_explicit
         self.num_envs = int(num_envs)
         self.autoreset_mode = mode
         self.metadata = {**self.metadata, "autoreset_mode": mode}
@@ -172,7 +185,9 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         # robot and episode state
         self._position = np.zeros((n, 2))
         self._velocity = np.zeros((n, 2))
-        self._command = np.zeros((n, 2))  # the previous step's command [m/s]
+        self._command = np.zeros((n, 2))  # the previous step's command [m/s], diff: (v, w)
+        self._heading = np.zeros(n)  # the diff robot's body angles [rad], unwrapped
+        self._turn = np.zeros(n)  # and angular velocities [rad/s]
         self._distance = np.zeros(n)
         self._clearance_bound = np.full(n, -math.inf)
         self._clearance_exact = np.zeros(n, dtype=bool)
@@ -261,7 +276,8 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             try:
                 sources[int(index)] = reset_source(single_options, self._generators[index],
                                                    self._fixed_scenarios[index],
-                                                   self.world_config)
+                                                   self.world_config,
+                                                   self._kinematics_explicit)
             except ValueError as error:
                 raise type(error)(f"env {index}: {error}") from None
         if seed is not None:
@@ -314,9 +330,9 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         truncated = episode.truncation(self._elapsed, self._limit)
         self._distance = distance
         observations = self._observe(None)
-        infos = _with_masks(episode.step_info(
+        infos = _with_masks({**episode.step_info(
             self._position.copy(), self._velocity.copy(), distance.copy(), reached,
-            self._collided.copy(), terms), self.num_envs)
+            self._collided.copy(), terms), **self._robot_info(slice(None))}, self.num_envs)
         if resetting is not None:  # a reset env's step is its reset: reward 0, no flags
             rewards[resetting] = 0.0
             terminated[resetting] = False
@@ -358,10 +374,13 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                                                   fps=self.metadata["render_fps"])
             scenario = self._scenarios[index]
             assert scenario is not None  # started
+            angles = self.lidar.angles
+            if self.world_config.diff:
+                angles = angles + self._heading[index]
             frames.append(self._renderers[index].draw(
                 scenario=scenario, obstacles=self.ground_truth_obstacles(index),
                 position=self._position[index].copy(), lidar_ranges=self._ranges[index].copy(),
-                lidar_angles=self.lidar.angles, trajectory=self._position[index:index + 1].copy()))
+                lidar_angles=angles, trajectory=self._position[index:index + 1].copy()))
         return tuple(frames)
 
     def close_extras(self, **kwargs: Any) -> None:
@@ -495,12 +514,12 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def _start_infos(self, indices: np.ndarray, infos: dict[str, Any]) -> dict[str, Any]:
         """``infos`` with the first-step values and the reset-only keys of envs ``indices``."""
         n = self.num_envs
-        first = _with_masks(episode.step_info(
+        first = _with_masks({**episode.step_info(
             self._position[indices].copy(), self._velocity[indices].copy(),
             self._distance[indices].copy(), np.zeros(len(indices), dtype=bool),
             np.zeros(len(indices), dtype=bool),
             {name: np.full(len(indices), value) for name, value in zero_terms().items()}),
-            len(indices))
+            **self._robot_info(indices)}, len(indices))
         _scatter(infos, first, indices, n)
         constants: dict[str, list[Any]] = {}
         for index in indices:
@@ -513,9 +532,27 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         mask = np.zeros(n, dtype=bool)
         mask[indices] = True
         for key, values in constants.items():
-            infos[key] = _batch(key, values, indices, n)
+            if isinstance(values[0], dict):  # as SyncVectorEnv: a dict of batched values
+                nested: dict[str, Any] = {}
+                for name in values[0]:
+                    nested[name] = _batch(name, [value[name] for value in values], indices, n)
+                    nested[f"_{name}"] = mask.copy()
+                infos[key] = nested
+            else:
+                infos[key] = _batch(key, values, indices, n)
             infos[f"_{key}"] = mask.copy()
         return infos
+
+    def _robot_info(self, rows: slice | np.ndarray) -> dict[str, Any]:
+        """The robot's extra per-step info of envs ``rows``: the diff robot's heading and
+        applied (v, w), the holonomic robot's applied command when ``max_accel`` is set."""
+        config = self.world_config
+        if config.diff:
+            return episode.diff_info(self._heading[rows].copy(),
+                                     (self._command[rows, 0], self._command[rows, 1]))
+        if config.max_accel is not None:
+            return {"applied_command": self._command[rows].copy()}
+        return {}
 
     # -- step --------------------------------------------------------------------------------
     def _velocity_commands(self, actions: Any) -> np.ndarray:
@@ -538,7 +575,17 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             index = int(np.flatnonzero(~finite)[0])
             raise ValueError(f"actions[{index}] (env {index}): expected finite numbers, got "
                              f"{array[index].tolist()}")
-        x, y = episode.velocity_command(array[:, 0], array[:, 1], self.world_config.max_speed)
+        config = self.world_config
+        previous = self._command
+        if config.drive_limits is not None:
+            v, w = kinematics.diff_applied(array[:, 0], array[:, 1], previous[:, 0],
+                                           previous[:, 1], config.drive_limits,
+                                           config.control_dt)
+            return np.column_stack((v, w))
+        x, y = episode.velocity_command(array[:, 0], array[:, 1], config.max_speed)
+        if config.max_accel is not None:
+            x, y = kinematics.accel_limit(x, y, previous[:, 0], previous[:, 1],
+                                          config.max_accel * config.control_dt)
         return np.column_stack((x, y))
 
     def _advance(self, commands: np.ndarray, active: np.ndarray | None = None) -> None:
@@ -546,8 +593,11 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         envs of the bool mask ``active`` (the others stay as they are)."""
         config = self.world_config
         previous = self._command
-        robot_speed = np.maximum(np.hypot(previous[:, 0], previous[:, 1]),
-                                 np.hypot(commands[:, 0], commands[:, 1]))
+        if config.diff:
+            robot_speed = np.maximum(np.abs(previous[:, 0]), np.abs(commands[:, 0]))
+        else:
+            robot_speed = np.maximum(np.hypot(previous[:, 0], previous[:, 1]),
+                                     np.hypot(commands[:, 0], commands[:, 1]))
         reach = (robot_speed + self._obstacle_speed) * config.control_dt
         needed = reach + config.max_overlap
         plain = self._plain if active is None else self._plain & active
@@ -572,9 +622,12 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         config = self.world_config
         delay, rest = config.physics_dt, config.control_dt - config.physics_dt
         # the first sub-step still moves at the previous velocity; the command then takes over
-        self._position[rows] = self._position[rows] + self._velocity[rows] * delay
-        self._position[rows] = self._position[rows] + commands * rest
-        self._velocity[rows] = commands
+        if config.diff:
+            self._free_turn(rows, commands, delay, rest)
+        else:
+            self._position[rows] = self._position[rows] + self._velocity[rows] * delay
+            self._position[rows] = self._position[rows] + commands * rest
+            self._velocity[rows] = commands
         self._command[rows] = commands
         if self._moving_slots:
             centres = self._circles[rows, :self._moving_slots, 0:2]
@@ -592,6 +645,23 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._time[rows] += config.control_dt
         self._synced[rows] = False
 
+    def _free_turn(self, rows: slice | np.ndarray, commands: np.ndarray, delay: float,
+                   rest: float) -> None:
+        """The diff robot's free motion: per sub-step, Chipmunk's ``p += v * dt`` and ``a += w
+        * dt`` with the previous velocities, then ``velocity_func``'s ``v = speed * (cos a,
+        sin a)`` and ``w = turn rate``."""
+        speed, turn_rate = commands[:, 0], commands[:, 1]
+        position, velocity = self._position[rows], self._velocity[rows]
+        heading, turn = self._heading[rows], self._turn[rows]
+        for dt in (delay, rest):
+            position = position + velocity * dt
+            heading = heading + turn * dt
+            cos, sin = kinematics.cos_sin(heading)
+            velocity = np.column_stack((speed * cos, speed * sin))
+            turn = turn_rate
+        self._position[rows], self._velocity[rows] = position, velocity
+        self._heading[rows], self._turn[rows] = heading, turn
+
     def _world_step(self, index: int, command: np.ndarray) -> None:
         """Env ``index``'s control step by its World (pymunk), its state read back."""
         if not self._synced[index]:
@@ -608,6 +678,9 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         world._robot.position = (float(self._position[index, 0]), float(self._position[index, 1]))
         world._robot.velocity = (float(self._velocity[index, 0]), float(self._velocity[index, 1]))
         world._command = (float(self._command[index, 0]), float(self._command[index, 1]))
+        if self.world_config.diff:
+            world._robot.angle = float(self._heading[index])
+            world._robot.angular_velocity = float(self._turn[index])
         centres = self._circles[index, :self._moving_slots, 0:2]
         for slot, body in enumerate(world._moving_bodies):
             body.position = (float(centres[slot, 0]), float(centres[slot, 1]))
@@ -626,6 +699,9 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._position[index] = world.position
         self._velocity[index] = world.velocity
         self._command[index] = world._command
+        if self.world_config.diff:
+            self._heading[index] = world._robot.angle
+            self._turn[index] = world._robot.angular_velocity
         for slot, body in enumerate(world._moving_bodies):
             self._circles[index, slot, 0:2] = tuple(body.position)
             self._moving_velocity[index, slot] = tuple(body.velocity)
@@ -650,23 +726,36 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
     def _observe(self, indices: np.ndarray | None) -> np.ndarray:
         """Scan and build the observations of envs ``indices`` (all for None)."""
+        limits = self.world_config.drive_limits
+        rows = slice(None) if indices is None else indices
+        rotations = None
+        if limits is not None:
+            cos, sin = kinematics.cos_sin(self._heading[rows])
+            rotations = np.column_stack((cos, sin))
         if indices is None:  # every env: write straight into the buffers
             position, goal, size = self._position, self._goal, self._size
             velocity, out = self._velocity, self._observations
             ranges = self.lidar.scan_batch(position, self._circles, self._counts(), size,
-                                           out=self._ranges)
+                                           out=self._ranges, rotations=rotations)
         else:
             position, goal, size = (self._position[indices], self._goal[indices],
                                     self._size[indices])
             velocity = self._velocity[indices]
             out = np.empty((len(indices), self._observations.shape[1]), dtype=np.float32)
             ranges = self.lidar.scan_batch(position, self._circles[indices],
-                                           self._counts()[indices], size)
+                                           self._counts()[indices], size, rotations=rotations)
             self._ranges[indices] = ranges
-        episode.write_observation(
-            out, (goal[:, 0] - position[:, 0], goal[:, 1] - position[:, 1]),
-            (velocity[:, 0], velocity[:, 1]), ranges, (size[:, 0], size[:, 1]),
-            self.world_config.max_speed, self.lidar.max_range)
+        offset = (goal[:, 0] - position[:, 0], goal[:, 1] - position[:, 1])
+        if limits is not None:
+            assert rotations is not None
+            command = self._command[rows]
+            episode.write_diff_observation(
+                out, offset, (rotations[:, 0], rotations[:, 1]), (command[:, 0], command[:, 1]),
+                ranges, (size[:, 0], size[:, 1]), limits, self.lidar.max_range)
+        else:
+            episode.write_observation(
+                out, offset, (velocity[:, 0], velocity[:, 1]), ranges, (size[:, 0], size[:, 1]),
+                self.world_config.max_speed, self.lidar.max_range)
         if indices is not None:
             self._observations[indices] = out
         return self._observations

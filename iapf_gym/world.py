@@ -36,6 +36,15 @@ Physics
   during the sub-steps, and a robot left exactly touching (a gap of 0, e.g. sliding along a
   wall; pymunk reports only overlaps) is caught by an exact clearance check at the end of the
   control step, made only when the clearance bound allows a touch (no cost in open space).
+- The diff-drive robot (``kinematics="diff"``, :mod:`iapf_gym.kinematics`): the body's angle is
+  the heading (state; the body's moment is infinite, so contacts never turn it) and its command
+  is (v, w). ``velocity_func`` sets ``angular_velocity = w`` and ``velocity = v * (cos angle,
+  sin angle)`` with the angle pymunk has just integrated (Chipmunk updates a body's position and
+  angle from the previous velocities, then calls ``velocity_func``), so the velocity is along the
+  heading and a pure turn (v = 0) turns in place. The actuation delay is the same: the first
+  ``physics_dt`` of a step moves and turns the robot with the previous step's velocities (with a
+  split ``k > 1`` the previous (v, w) is re-applied along the turning heading in those fine
+  sub-steps, a difference from the coarse path only where fast obstacles force ``k > 1``).
 - Crowd movers (moving obstacles with ``goals``) get their velocity for each control step from
   :class:`iapf_gym.crowd.Crowd` (ORCA), set on their kinematic bodies before the sub-steps; the
   crowd keeps them clear of the static obstacles, which kinematic bodies would pass through.
@@ -51,6 +60,7 @@ import numpy as np
 import pymunk
 
 from iapf_gym.crowd import Crowd
+from iapf_gym.kinematics import DIFF, DriveLimits, check_kinematics, parse_max_accel, start_heading
 from iapf_gym.scenario import Scenario
 
 ROBOT, OBSTACLE, WALL = 1, 2, 3  # pymunk collision types
@@ -70,14 +80,38 @@ class WorldConfig:
         exactly ``control_dt / substeps``).
     :param max_overlap: the largest overlap with an obstacle or wall that the sub-stepping
         allows when a contact is detected [m].
+    :param kinematics: ``"holonomic"`` (commands are velocities (vx, vy)) or ``"diff"``
+        (commands are (v, w); see :mod:`iapf_gym.kinematics`).
+    :param drive_limits: the diff robot's limits (None: the defaults; holonomic: must be None);
+        ``max_speed`` must equal its ``max_forward_speed``.
+    :param max_accel: the holonomic robot's acceleration limit [m/s^2], or None (off).
     """
 
     max_speed: float = 1.0  # [m/s]
     control_dt: float = 0.1  # [s]
     physics_dt: float = 0.005  # [s]
     max_overlap: float = 0.01  # [m]
+    kinematics: str = "holonomic"
+    drive_limits: DriveLimits | None = None
+    max_accel: float | None = None  # [m/s^2]
 
     def __post_init__(self) -> None:
+        check_kinematics(self.kinematics)
+        object.__setattr__(self, "max_accel", parse_max_accel(self.max_accel))
+        if self.kinematics == DIFF:
+            limits = DriveLimits.parse(self.drive_limits)
+            object.__setattr__(self, "drive_limits", limits)
+            if self.max_accel is not None:
+                raise ValueError("max_accel: expected None for the diff robot (its limits are "
+                                 "drive_limits.max_linear_accel and max_angular_accel), got "
+                                 f"{self.max_accel}")
+            if float(self.max_speed) != limits.max_forward_speed:
+                raise ValueError(f"max_speed: expected the diff robot's max_forward_speed="
+                                 f"{limits.max_forward_speed}, got {self.max_speed!r}")
+        elif self.drive_limits is not None:
+            raise ValueError("drive_limits: expected None for the holonomic robot (its limits "
+                             "are max_speed and max_accel), got "
+                             f"{self.drive_limits!r}")
         for name in ("max_speed", "control_dt", "physics_dt", "max_overlap"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(
@@ -93,6 +127,11 @@ class WorldConfig:
         if self.control_dt / round(ratio) != self.physics_dt:  # e.g. float32 0.1 and 0.005
             object.__setattr__(self, "physics_dt", self.control_dt / round(ratio))
         self.fine_split(0.0)  # the robot alone must fit MAX_SUBSTEPS
+
+    @property
+    def diff(self) -> bool:
+        """Whether the robot is the diff-drive one (its commands are (v, w))."""
+        return self.kinematics == DIFF
 
     @property
     def substeps(self) -> int:
@@ -146,14 +185,18 @@ class World:
         self._static = scenario.obstacle_array(moving=False)
         self._moving_radii = np.array([o.radius for o in moving], dtype=np.float64)
         self._crowd = Crowd(scenario, config.control_dt) if any(o.goals for o in moving) else None
+        heading = (start_heading(scenario.start, scenario.goal, scenario.start_heading)
+                   if config.diff else 0.0)
         self._build_space(position=scenario.start, velocity=(0.0, 0.0),
-                          moving_state=[(o.center, o.velocity) for o in moving])
+                          moving_state=[(o.center, o.velocity) for o in moving],
+                          heading=heading, turn_rate=0.0)
         self.time = 0.0
         self.collided = False
 
     # -- construction ------------------------------------------------------------------------
     def _build_space(self, position: tuple[float, float], velocity: tuple[float, float],
-                     moving_state: list[tuple[tuple[float, float], tuple[float, float]]]) -> None:
+                     moving_state: list[tuple[tuple[float, float], tuple[float, float]]],
+                     heading: float = 0.0, turn_rate: float = 0.0) -> None:
         scenario = self.scenario
         width, height = scenario.size
         space = pymunk.Space()
@@ -182,7 +225,12 @@ class World:
         robot = pymunk.Body(ROBOT_MASS, math.inf)  # infinite moment: the disk does not spin
         robot.position = position
         robot.velocity = velocity
-        robot.velocity_func = self._drive
+        if self.config.diff:
+            robot.angle = heading
+            robot.angular_velocity = turn_rate
+            robot.velocity_func = self._drive_diff
+        else:
+            robot.velocity_func = self._drive
         robot_shape = pymunk.Circle(robot, scenario.robot_radius)
         robot_shape.collision_type = ROBOT
         space.add(robot, robot_shape)
@@ -190,12 +238,19 @@ class World:
         space.on_collision(ROBOT, WALL, begin=self._on_contact)
         self._space = space
         self._robot = robot
-        self._command = velocity
+        self._command = (math.sqrt(velocity[0] * velocity[0] + velocity[1] * velocity[1]),
+                         turn_rate) if self.config.diff else velocity
         self._clearance_bound = -math.inf  # unknown: compute on the first step
         self._clearance_exact = False  # whether the bound is the exact clearance now
 
     def _drive(self, body: pymunk.Body, gravity: Any, damping: float, dt: float) -> None:
         body.velocity = self._command
+
+    def _drive_diff(self, body: pymunk.Body, gravity: Any, damping: float, dt: float) -> None:
+        speed, turn_rate = self._command
+        angle = body.angle  # already integrated for this sub-step
+        body.velocity = (speed * math.cos(angle), speed * math.sin(angle))
+        body.angular_velocity = turn_rate
 
     def _on_contact(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: Any) -> None:
         self.collided = True
@@ -217,6 +272,17 @@ class World:
         """Robot velocity [m/s], float64 (2,)."""
         x, y = self._robot.velocity
         return np.array((x, y))
+
+    @property
+    def heading(self) -> float:
+        """The robot's heading [rad], unwrapped (the body's angle; 0 for the holonomic robot)."""
+        return float(self._robot.angle)
+
+    @property
+    def command(self) -> tuple[float, float]:
+        """The command applied in the last control step: (vx, vy) [m/s], or the diff robot's
+        (v [m/s], w [rad/s])."""
+        return self._command
 
     def moving_obstacles(self) -> np.ndarray:
         """Current x, y, radius of the moving obstacles, (N, 3)."""
@@ -246,16 +312,20 @@ class World:
 
     # -- dynamics ----------------------------------------------------------------------------
     def step(self, velocity_command: np.ndarray) -> None:
-        """Advance one control step with the robot commanded at ``velocity_command`` [m/s].
+        """Advance one control step with the robot commanded at ``velocity_command`` [m/s]
+        (the diff robot: (v [m/s], w [rad/s])).
 
-        The command must already be finite and within ``max_speed`` (the env checks it).
+        The command must already be finite and within the limits (the env checks it).
         Sub-stepping stops at the first contact; ``collided`` then stays true.
         """
         config = self.config
         if self._crowd is not None:
             self._steer_crowd(self._crowd)
         command = (float(velocity_command[0]), float(velocity_command[1]))
-        robot_speed = max(math.hypot(*self._command), math.hypot(*command))
+        if config.diff:
+            robot_speed = max(abs(self._command[0]), abs(command[0]))
+        else:
+            robot_speed = max(math.hypot(*self._command), math.hypot(*command))
         reach = (robot_speed + self._max_obstacle_speed) * config.control_dt
         needed = reach + config.max_overlap
         if self._clearance_bound <= needed and not self._clearance_exact:
@@ -326,6 +396,8 @@ class World:
             "scenario": self.scenario, "config": self.config, "time": self.time,
             "collided": self.collided, "command": self._command,
             "position": tuple(self._robot.position), "velocity": tuple(self._robot.velocity),
+            "heading": float(self._robot.angle),
+            "turn_rate": float(self._robot.angular_velocity),
             "moving": [(tuple(b.position), tuple(b.velocity)) for b in self._moving_bodies],
             "clearance_bound": self._clearance_bound, "static": self._static,
             "clearance_exact": self._clearance_exact,
@@ -341,7 +413,8 @@ class World:
         self._max_obstacle_speed = state["max_obstacle_speed"]
         self._split = self.config.fine_split(self._max_obstacle_speed)
         self._crowd = state["crowd"]
-        self._build_space(state["position"], state["velocity"], state["moving"])
+        self._build_space(state["position"], state["velocity"], state["moving"],
+                          state.get("heading", 0.0), state.get("turn_rate", 0.0))
         self._command = state["command"]
         self.time = state["time"]
         self.collided = state["collided"]

@@ -45,12 +45,13 @@ def _actions(rng: np.random.Generator, steps: int, n_envs: int) -> np.ndarray:
     return actions
 
 
-def _flat(value: Any, out: list[float], scenarios: list[Scenario]) -> None:
-    """Append every number of an info value (dicts in key order) to ``out``."""
+def _flat(value: Any, out: list[float], scenarios: list[Any]) -> None:
+    """Append every number of an info value (dicts in key order) to ``out``; scenarios and
+    texts (``kinematics``) to ``scenarios``, compared exactly."""
     if isinstance(value, dict):
         for key in sorted(value):
             _flat(value[key], out, scenarios)
-    elif isinstance(value, Scenario):
+    elif isinstance(value, (Scenario, str)):
         scenarios.append(value)
     else:
         out.extend(np.asarray(value, dtype=np.float64).ravel().tolist())
