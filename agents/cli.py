@@ -278,7 +278,7 @@ def add_train(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[t
                              "mixture (workers split by weight; default IAPF-Nav-v0)")
     parser.add_argument("--guided", action="store_true",
                         help="ppo-guided: the policy also sees IAPF's global layer's lookahead "
-                             "point (needs --vec dummy or subproc)")
+                             "point (one global layer per env, on every --vec)")
     parser.add_argument("--residual", action="store_true",
                         help="with --guided (implied): the action is a residual on the pursuit "
                              "of the lookahead point")
