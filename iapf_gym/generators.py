@@ -678,6 +678,199 @@ def large(rng: np.random.Generator) -> Scenario:
     return _draw(rng, attempt)
 
 
+
+# -- the crowd suites (issue 21) --------------------------------------------------------------
+
+MOVER_START_HORIZON = 1.0  # [s] no mover can reach the robot's disk at the start this soon
+
+
+def movers_clear_of_start(scenario: Scenario, horizon: float = MOVER_START_HORIZON) -> bool:
+    """Whether no moving obstacle starts on, or can run into, the robot's disk at the start
+    within ``horizon`` seconds: every mover's surface gap to that disk exceeds
+    ``|velocity| * horizon``.
+
+    Sound for every kind of mover: a linear one moves at ``|velocity|`` (a reflection off a wall
+    keeps its speed) and an ORCA one at most at ``|velocity|`` (its preferred speed, which
+    :class:`iapf_gym.crowd.Crowd` never exceeds), so in ``horizon`` seconds neither gets closer
+    to the start than ``|velocity| * horizon``.
+
+    :param horizon: the time [s] the robot is left to move off its start.
+    """
+    for obstacle in scenario.obstacles:
+        if not obstacle.moving:
+            continue
+        gap = math.dist(obstacle.center, scenario.start) - obstacle.radius - scenario.robot_radius
+        if gap <= math.hypot(*obstacle.velocity) * horizon:
+            return False
+    return True
+
+
+def _walk_route(rng: np.random.Generator, legs: np.ndarray, here: int, goals: int
+                ) -> list[int] | None:
+    """Indices into the pool: ``here``, then ``goals`` goals, each leg one of ``legs`` (the
+    last back to the first goal, so the loop closes); None if the legs run out."""
+    route = [here]
+    for index in range(goals):
+        options = legs[route[-1]].copy()
+        if index == goals - 1:
+            options &= legs[:, route[1]]
+        if not options.any():
+            return None
+        route.append(int(rng.choice(np.flatnonzero(options))))
+    return route
+
+
+DENSE_MOVERS = (40, 60)  # inclusive
+DENSE_SPEED = (0.3, 1.0)  # [m/s]
+DENSE_WALKER_SHARE = 0.5  # ORCA crowd movers; the rest walk straight lines and reflect
+DENSE_CANDIDATES = 64  # spawn points drawn at once for a linear mover
+
+
+def _mover(center: np.ndarray, radius: float, velocity: np.ndarray,
+           goals: tuple[tuple[float, float], ...] = ()) -> Obstacle:
+    return Obstacle(center=(float(center[0]), float(center[1])), radius=float(radius),
+                    velocity=(float(velocity[0]), float(velocity[1])), goals=goals)
+
+
+def _spawn_gap(speed: float) -> float:
+    """The surface gap [m] a mover of ``speed`` keeps to the robot's disk at the start: the
+    crowd suite's, and never less than what it covers in :data:`MOVER_START_HORIZON` plus
+    0.5 m."""
+    return max(CROWD_SPAWN_GAP, speed * MOVER_START_HORIZON + 0.5)
+
+
+def dense_crowd(rng: np.random.Generator) -> Scenario:
+    """A sparse map and 40-60 movers blind to the robot: half ORCA crowd movers walking
+    between goals (as in :func:`crowd`), half linear movers crossing the world in straight
+    lines and reflecting off its walls, at 0.3-1.0 m/s.
+
+    Why both: ORCA movers are the crowd-navigation benchmarks' pedestrians (they avoid each
+    other, so they form lanes and clusters); linear movers ignore everyone (CrowdNav's
+    non-cooperative agents) and give the uniform density and head-on encounters that ORCA's
+    mutual avoidance thins out. The ORCA movers avoid the linear ones; the linear ones pass
+    through the static obstacles, as in the ``dynamic`` suite.
+    """
+
+    def attempt(rng: np.random.Generator) -> Scenario | None:
+        static = _sparse(rng, int(rng.integers(CROWD_STATIC[0], CROWD_STATIC[1] + 1)))
+        start, goal = _start_goal(rng, static)
+        border = CROWD_MOVER_RADIUS[1] + CROWD_GOAL_CLEARANCE
+        pool = rng.uniform((border, border), (PAPER_SIZE[0] - border, PAPER_SIZE[1] - border),
+                           size=(CROWD_POOL, 2))
+        pool = pool[_gaps(static, pool) >= border]
+        legs = _legs_clear(pool, pool, static, CROWD_LEG_GAP)
+        np.fill_diagonal(legs, False)
+        count = int(rng.integers(DENSE_MOVERS[0], DENSE_MOVERS[1] + 1))
+        walkers = round(count * DENSE_WALKER_SHARE)
+        radii = rng.uniform(*CROWD_MOVER_RADIUS, count)
+        speeds = rng.uniform(*DENSE_SPEED, count)
+        placed = np.empty((0, 3))  # movers so far: x, y, radius
+        movers: list[Obstacle] = []
+        goal_disk = np.array([[*goal, ROBOT_RADIUS + START_CLEARANCE]])
+        for number, (radius, speed) in enumerate(zip(radii, speeds, strict=True)):
+            start_disk = np.array([[*start, ROBOT_RADIUS + _spawn_gap(float(speed))]])
+            if number < walkers:
+                candidates = pool
+            else:
+                candidates = _scatter(rng, PAPER_SIZE, np.full(DENSE_CANDIDATES, radius))[:, :2]
+            ok = ((_gaps(start_disk, candidates) >= radius)
+                  & (_gaps(goal_disk, candidates) >= radius)
+                  & (_gaps(static, candidates) >= radius)
+                  & (_gaps(placed, candidates) >= radius + 0.1))
+            free = np.flatnonzero(ok)
+            if not len(free):
+                return None
+            if number < walkers:
+                here = int(rng.choice(free))
+                route = _walk_route(rng, legs, here, CROWD_GOALS)
+                if route is None:
+                    return None
+                heading = pool[route[1]] - pool[here]
+                velocity = heading * (speed / max(float(np.hypot(*heading)), 1e-9))
+                center = pool[here]
+                goals = tuple((float(x), float(y)) for x, y in pool[route[1:]])
+            else:
+                center = candidates[free[0]]
+                angle = rng.uniform(0.0, 2.0 * math.pi)
+                velocity = speed * np.array((math.cos(angle), math.sin(angle)))
+                goals = ()
+            placed = np.concatenate((placed, [[center[0], center[1], radius]]))
+            movers.append(_mover(center, radius, velocity, goals))
+        scenario = _sized("dense_crowd", PAPER_SIZE, start, goal, _static(static) + movers,
+                          crowd=CrowdParams(sees_robot=False))
+        return scenario if movers_clear_of_start(scenario) else None
+
+    return _draw(rng, attempt)
+
+
+CROSSING_MOVERS = (8, 12)  # inclusive
+CROSSING_SPEED = (0.8, 1.5)  # [m/s]
+CROSSING_AT = (0.2, 0.8)  # where on the start-goal line a mover crosses it, as a fraction
+CROSSING_ANGLE = (math.radians(45.0), math.radians(135.0))  # heading against the line
+CROSSING_ROBOT_SPEED = 1.0  # [m/s] a mover crosses about when a robot this fast would pass
+CROSSING_TIMING = (-2.0, 2.0)  # [s] its crossing time about the robot's, uniform
+CROSSING_TRIES = 20  # draws per mover before the attempt is given up
+
+
+def _unfold(free: np.ndarray, velocity: np.ndarray, radius: float,
+            size: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Where a mover whose unbounded straight path is at ``free`` now really is, and its
+    velocity, when it reflects off the walls (a triangle wave per axis: what the world
+    integrates); the inverse of running the reflection forward from here."""
+    center, signed = np.empty(2), np.empty(2)
+    for axis in range(2):
+        low, span = radius, size[axis] - 2.0 * radius
+        phase = float(np.mod(free[axis] - low, 2.0 * span))
+        center[axis] = low + (phase if phase <= span else 2.0 * span - phase)
+        signed[axis] = velocity[axis] if phase <= span else -velocity[axis]
+    return center, signed
+
+
+def crossing(rng: np.random.Generator) -> Scenario:
+    """A sparse map and 8-12 linear movers at 0.8-1.5 m/s, each aimed at a point of the
+    start-goal line (20-80% of the way) at 45-135 degrees to it, timed to cross it within 2 s
+    of when a robot driving the line at 1 m/s passes there; they reflect off the walls (so a
+    mover may bounce before its crossing) and pass through the static obstacles."""
+
+    def attempt(rng: np.random.Generator) -> Scenario | None:
+        static = _sparse(rng, int(rng.integers(CROWD_STATIC[0], CROWD_STATIC[1] + 1)))
+        start, goal = _start_goal(rng, static)
+        line = goal - start
+        length = float(np.hypot(*line))
+        forward = line / length
+        count = int(rng.integers(CROSSING_MOVERS[0], CROSSING_MOVERS[1] + 1))
+        radii = rng.uniform(*CROWD_MOVER_RADIUS, count)
+        speeds = rng.uniform(*CROSSING_SPEED, count)
+        placed = np.empty((0, 3))
+        movers: list[Obstacle] = []
+        goal_disk = np.array([[*goal, ROBOT_RADIUS + START_CLEARANCE]])
+        for radius, speed in zip(radii, speeds, strict=True):
+            start_disk = np.array([[*start, ROBOT_RADIUS + _spawn_gap(float(speed))]])
+            for _ in range(CROSSING_TRIES):
+                fraction = rng.uniform(*CROSSING_AT)
+                angle = rng.uniform(*CROSSING_ANGLE) * rng.choice((-1.0, 1.0))
+                timing = rng.uniform(*CROSSING_TIMING)
+                heading = np.array((forward[0] * math.cos(angle) - forward[1] * math.sin(angle),
+                                    forward[0] * math.sin(angle) + forward[1] * math.cos(angle)))
+                crossing_point = start + fraction * line
+                when = max(fraction * length / CROSSING_ROBOT_SPEED + timing, 0.0)
+                velocity = speed * heading
+                center, signed = _unfold(crossing_point - velocity * when, velocity, radius,
+                                         PAPER_SIZE)
+                point = center[None, :]
+                if (_gaps(start_disk, point)[0] >= radius and _gaps(goal_disk, point)[0] >= radius
+                        and _gaps(static, point)[0] >= radius
+                        and _gaps(placed, point)[0] >= radius + 0.1):
+                    break
+            else:
+                return None
+            placed = np.concatenate((placed, [[center[0], center[1], radius]]))
+            movers.append(_mover(center, radius, signed))
+        scenario = _sized("crossing", PAPER_SIZE, start, goal, _static(static) + movers)
+        return scenario if movers_clear_of_start(scenario) else None
+
+    return _draw(rng, attempt)
+
 GENERATORS: dict[str, Generator] = {
     "paper": paper,
     "trap": trap,
@@ -689,4 +882,6 @@ GENERATORS: dict[str, Generator] = {
     "crowd": crowd,
     "crowd_sees_robot": crowd_sees_robot,
     "large": large,
+    "dense_crowd": dense_crowd,
+    "crossing": crossing,
 }

@@ -15,7 +15,7 @@ from scipy.sparse.csgraph import connected_components
 
 from iapf_gym import GENERATORS, HARD_ENV_IDS, Obstacle, Scenario, difficulty, is_solvable
 from iapf_gym import grid as iapf_grid
-from iapf_gym.generators import NARROW_CELLS, narrow_wall
+from iapf_gym.generators import NARROW_CELLS, movers_clear_of_start, narrow_wall
 
 SEEDS = range(500)
 # crowd_sees_robot is crowd's draws with one flag changed (tested below), not a separate world
@@ -151,7 +151,8 @@ def test_conservative_grid_path_is_collision_free() -> None:
 def test_hard_ids_name_the_new_generators() -> None:
     assert HARD_ENV_IDS == {"IAPF-Nav-Clutter-v0": "clutter", "IAPF-Nav-Narrow-v0": "narrow",
                             "IAPF-Nav-Maze-v0": "maze", "IAPF-Nav-Crowd-v0": "crowd",
-                            "IAPF-Nav-Large-v0": "large"}
+                            "IAPF-Nav-Large-v0": "large", "IAPF-Nav-DenseCrowd-v0": "dense_crowd",
+                            "IAPF-Nav-Crossing-v0": "crossing"}
     assert set(HARD_ENV_IDS.values()) <= set(GENERATORS)
 
 
@@ -285,7 +286,8 @@ def test_large_is_100_m_square_with_400_obstacles() -> None:
 
 
 def test_new_scenarios_round_trip_through_json() -> None:
-    for name in ("clutter", "narrow", "maze", "crowd", "crowd_sees_robot", "large"):
+    for name in ("clutter", "narrow", "maze", "crowd", "crowd_sees_robot", "large", "dense_crowd",
+                 "crossing"):
         scenario = GENERATORS[name](np.random.default_rng(3))
         assert Scenario.from_json(scenario.to_json()) == scenario
 
@@ -323,3 +325,112 @@ def test_maze_step_limit_allows_three_times_the_route() -> None:
     _, info = env.reset(seed=3)
     assert info["max_episode_steps"] == info["scenario"].max_steps > 1000
     env.close()
+
+
+# -- the crowd suites (issue 21) --------------------------------------------------------------
+
+
+def _first_second_gap(scenario: Scenario, mover: Obstacle) -> float:
+    """The smallest surface gap [m] between ``mover`` and the robot's disk at the start over
+    the mover's first second, on its straight path (reflections only move it away from a
+    point inside the world's margin, so the straight path is the worst case)."""
+    times = np.linspace(0.0, 1.0, 101)[:, None]
+    path = np.array(mover.center) + times * np.array(mover.velocity)
+    distance = np.hypot(*(path - np.array(scenario.start)).T)
+    return float(distance.min() - mover.radius - scenario.robot_radius)
+
+
+def test_dense_crowd_has_40_to_60_movers_half_of_them_orca() -> None:
+    counts = []
+    for seed in range(60):
+        scenario = GENERATORS["dense_crowd"](np.random.default_rng(seed))
+        movers = [o for o in scenario.obstacles if o.moving]
+        walkers = [o for o in movers if o.goals]
+        counts.append(len(movers))
+        assert 40 <= len(movers) <= 60
+        assert len(walkers) == round(len(movers) / 2)
+        assert scenario.crowd is not None and not scenario.crowd.sees_robot
+        assert scenario.size == (25.0, 20.0) and len(scenario.obstacle_array(moving=False)) <= 12
+        static = scenario.obstacle_array(moving=False)
+        centres = np.array([o.center for o in movers])
+        radii = np.array([o.radius for o in movers])
+        for mover in movers:
+            assert 0.3 <= math.hypot(*mover.velocity) <= 1.0
+            assert _first_second_gap(scenario, mover) > 0.0, f"seed {seed}"
+            gaps = np.hypot(*(static[:, :2] - mover.center).T) - static[:, 2] - mover.radius
+            assert gaps.min() > 0.0, f"seed {seed}: a mover spawns in a static obstacle"
+        apart = (np.hypot(centres[:, None, 0] - centres[None, :, 0],
+                          centres[:, None, 1] - centres[None, :, 1])
+                 - radii[:, None] - radii[None, :])
+        np.fill_diagonal(apart, np.inf)
+        assert apart.min() > 0.0, f"seed {seed}: two movers spawn overlapping"
+        assert movers_clear_of_start(scenario)
+    assert min(counts) < 44 and max(counts) > 56
+
+
+def _line_crossing(scenario: Scenario, mover: Obstacle) -> float | None:
+    """When [s] the mover's reflected path first crosses the start-goal segment, or None
+    within 60 s (sampled every 0.05 s)."""
+    times = np.arange(0.0, 60.0, 0.05)
+    from agents.evaluation.metrics import moving_obstacle_centers
+
+    one = dataclasses.replace(scenario, obstacles=(mover,))
+    path = moving_obstacle_centers(one, times)[:, 0]
+    start, goal = np.array(scenario.start), np.array(scenario.goal)
+    line = goal - start
+    normal = np.array((-line[1], line[0]))
+    side = (path - start) @ normal
+    along = (path - start) @ line / (line @ line)
+    flips = np.flatnonzero((np.sign(side[:-1]) != np.sign(side[1:]))
+                           & (along[:-1] > 0.0) & (along[:-1] < 1.0))
+    return float(times[flips[0]]) if len(flips) else None
+
+
+def test_crossing_movers_are_fast_and_cross_the_line_when_the_robot_would() -> None:
+    counts, speeds = [], []
+    for seed in range(60):
+        scenario = GENERATORS["crossing"](np.random.default_rng(seed))
+        movers = [o for o in scenario.obstacles if o.moving]
+        counts.append(len(movers))
+        assert 8 <= len(movers) <= 12
+        length = math.dist(scenario.start, scenario.goal)
+        for mover in movers:
+            speed = math.hypot(*mover.velocity)
+            speeds.append(speed)
+            assert 0.8 <= speed <= 1.5 and not mover.goals
+            assert _first_second_gap(scenario, mover) > 0.0, f"seed {seed}"
+            when = _line_crossing(scenario, mover)
+            # aimed at 20-80% of the line, timed within 2 s of a 1 m/s robot (at least 0 s)
+            assert when is not None, f"seed {seed}: a mover never crosses the line"
+            assert when <= 0.8 * length + 2.0 + 0.1, f"seed {seed}: crosses at {when:.1f} s"
+        assert movers_clear_of_start(scenario)
+    assert min(counts) == 8 and max(counts) == 12
+    assert min(speeds) < 0.85 and max(speeds) > 1.45
+
+
+def test_mover_check_refuses_a_mover_that_reaches_the_start_within_a_second() -> None:
+    base = Scenario(name="s", size=(25.0, 20.0), robot_radius=0.2, start=(5.0, 10.0),
+                    goal=(20.0, 10.0))
+    # surface gap 2.0 - 0.3 - 0.2 = 1.5 m: a mover at 1.4 m/s cannot close it in 1 s, 1.6 can
+    slow = Obstacle(center=(7.0, 10.0), radius=0.3, velocity=(-1.4, 0.0))
+    fast = Obstacle(center=(7.0, 10.0), radius=0.3, velocity=(-1.6, 0.0))
+    assert movers_clear_of_start(dataclasses.replace(base, obstacles=(slow,)))
+    assert not movers_clear_of_start(dataclasses.replace(base, obstacles=(fast,)))
+    # moving away counts the same: the check bounds any path, not the straight one
+    away = Obstacle(center=(7.0, 10.0), radius=0.3, velocity=(1.6, 0.0))
+    assert not movers_clear_of_start(dataclasses.replace(base, obstacles=(away,)))
+    assert movers_clear_of_start(dataclasses.replace(base, obstacles=(away,)), horizon=0.5)
+    # static obstacles are not movers
+    wall = Obstacle(center=(5.6, 10.0), radius=0.3)
+    assert movers_clear_of_start(dataclasses.replace(base, obstacles=(wall,)))
+
+
+def test_crowd_suites_run_in_the_env() -> None:
+    for env_id in ("IAPF-Nav-DenseCrowd-v0", "IAPF-Nav-Crossing-v0"):
+        env = gym.make(env_id)
+        _, info = env.reset(seed=10_000)
+        assert info["scenario"].name == HARD_ENV_IDS[env_id]
+        for _ in range(10):  # standing still for a second: no mover reaches the robot
+            _, _, terminated, _, info = env.step(np.zeros(2, dtype=np.float32))
+            assert not terminated and not info["collision"]
+        env.close()
