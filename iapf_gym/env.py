@@ -153,13 +153,27 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
     ## Description
     The world of "Path planning algorithm based on Improved Artificial Potential Field"
     (section 5): a 25 m x 20 m rectangle with 26 obstacles of radius 0.5 m, a holonomic disk
-    robot of radius 0.2 m, a start and a goal, simulated with pymunk. Variants add the
+    robot of radius 0.2 m (or, with ``kinematics="diff"``, a differential-drive one with
+    acceleration limits), a start and a goal, simulated with pymunk. Variants add the
     situations that motivate the paper's method: U-shaped traps (local minima of potential
     fields), obstacles missing from the prior map, and moving obstacles.
 
     ## Action Space
-    ``Box(-1, 1, (2,), float32)``: a velocity command (vx, vy) in units of ``max_speed``.
-    Components outside [-1, 1] are clipped, then the speed is capped at ``max_speed``.
+    ``Box(-1, 1, (2,), float32)`` for both robots (``kinematics=``, see
+    :mod:`iapf_gym.kinematics` and ``docs/kinematics.md``):
+
+    | robot     | index | action               | maps to                                      |
+    |-----------|-------|----------------------|----------------------------------------------|
+    | holonomic | 0, 1  | velocity (vx, vy)    | times ``max_speed`` [m/s]                    |
+    | diff      | 0     | a_v, speed (fwd +)   | times ``max_forward_speed`` (a_v >= 0) or    |
+    |           |       |                      | ``max_reverse_speed`` (a_v < 0) [m/s]        |
+    | diff      | 1     | a_w, turn (left +)   | times ``max_turn_rate`` [rad/s]              |
+
+    Components outside [-1, 1] are clipped. Holonomic: the speed is then capped at
+    ``max_speed``, and with ``max_accel`` the change of the commanded velocity per step is at
+    most ``max_accel * dt`` (Euclidean). Diff: v and w are then rate-limited, each within
+    ``max_linear_accel * dt`` and ``max_angular_accel * dt`` of the previous step's applied
+    value (``info["applied_command"]``); the velocity is always ``v * (cos, sin)(heading)``.
     A NaN or infinite component, a shape other than (2,), anything but real numbers
     (complex, bool, strings, objects), or a numpy masked array (its mask would be ignored)
     raises ``ValueError`` and leaves the episode untouched. After :meth:`close`, ``step`` and
@@ -180,6 +194,23 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
     n_beams`` (``info["lidar_angles"]``); 1 means no return within ``max_range``. The lidar
     sees every obstacle, known, unknown and moving.
 
+    The diff robot (``kinematics="diff"``): ``Box(float32)`` of shape ``(6 + n_beams,)``, in
+    its own frame (x forward, y to the left):
+
+    | index       | observation                                        | unit | min      | max |
+    |-------------|----------------------------------------------------|------|----------|-----|
+    | 0           | goal offset along the heading, over the diagonal   | 1    | -1       | 1   |
+    | 1           | goal offset to the left, over the world's diagonal | 1    | -1       | 1   |
+    | 2           | applied v, over ``max_forward_speed``              | 1    | -rev/fwd | 1   |
+    | 3           | applied w, over ``max_turn_rate``                  | 1    | -1       | 1   |
+    | 4           | cos(heading)                                       | 1    | -1       | 1   |
+    | 5           | sin(heading)                                       | 1    | -1       | 1   |
+    | 6 + i       | lidar range of beam i, over ``max_range``          | 1    | 0        | 1   |
+
+    (``-rev/fwd`` is ``-max_reverse_speed / max_forward_speed``, -0.3 at the defaults.) Beam i
+    points at the robot-frame angle ``2 pi i / n_beams`` (``info["lidar_angles"]``): beam 0
+    straight ahead, at the world angle ``heading + 2 pi i / n_beams``.
+
     ## Rewards
     The sum of named, weighted terms, each returned in ``info["reward_terms"]``
     (weights: :class:`iapf_gym.rewards.RewardWeights`):
@@ -192,7 +223,8 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
     | time        | 1                                                 | -0.01          |
 
     ## Starting State
-    The robot rests at the scenario's start. The scenario is drawn by a generator from the
+    The robot rests at the scenario's start (the diff robot facing the scenario's
+    ``start_heading``, else the goal; no random draw). The scenario is drawn by a generator from the
     env's ``np_random`` (``"paper"``, ``"trap"``, ``"unknown"``, ``"dynamic"``, ...: see
     :mod:`iapf_gym.generators`), fixed by the constructor, or chosen per episode with
     ``reset(options={"scenario": ...})``. Both take the same sources under one rule: a
@@ -223,30 +255,53 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
     ``known_obstacles`` ((K, 3) x, y, radius of the static obstacles on the prior map, and no
     others), ``start``, ``goal``, ``world_size``, ``robot_radius``, ``goal_tolerance``,
     ``lidar_angles``, ``lidar_max_range``, ``max_speed``, ``dt``, ``max_episode_steps``
-    (the step limit). Planners see only this and
+    (the step limit), ``kinematics`` (``"holonomic"`` or ``"diff"``).
+
+    | key               | robot      | when        | value                                       |
+    |-------------------|------------|-------------|---------------------------------------------|
+    | heading           | diff       | every step  | body angle wrapped to [-pi, pi) [rad]       |
+    | applied_command   | diff       | every step  | (v [m/s], w [rad/s]) applied after limits   |
+    | applied_command   | holonomic  | every step, with ``max_accel`` | (vx, vy) [m/s] applied   |
+    | drive_limits      | diff       | reset       | the five :class:`DriveLimits` as a dict     |
+    | max_accel         | holonomic  | reset, with ``max_accel``      | [m/s^2]                  |
+
+    For the diff robot ``lidar_angles`` are robot-frame angles and ``max_speed`` is
+    ``max_forward_speed``; ``velocity`` stays the world-frame velocity. Planners see only this and
     the observation; ``scenario`` is there for logging and evaluation, since its obstacle list
     includes what the robot does not know.
 
     ## Arguments
     ```python
     gym.make("IAPF-Nav-v0", render_mode=None, scenario="paper", n_beams=32,
-             max_range=5.0, max_speed=1.0, dt=0.1, physics_dt=0.005,
-             reward_weights=RewardWeights())
+             max_range=5.0, max_speed=None, dt=0.1, physics_dt=0.005,
+             reward_weights=RewardWeights(), kinematics=None, drive_limits=None,
+             max_accel=None)
     ```
+    - ``kinematics``: ``"holonomic"`` or ``"diff"``; None: the fixed scenario's
+      ``kinematics`` key, else holonomic. A scenario (fixed or from ``reset``'s options)
+      whose key names the other robot is a ``ValueError`` unless ``kinematics`` was given.
+    - ``drive_limits``: the diff robot's :class:`iapf_gym.kinematics.DriveLimits` or a dict of
+      some of its fields (None: the defaults 1 m/s forward, 0.3 m/s reverse, 1.5 rad/s,
+      1 m/s^2, 3 rad/s^2); holonomic: must be None.
+    - ``max_accel`` [m/s^2]: the holonomic robot's acceleration limit (None: off, the
+      original robot bit for bit); diff: must be None.
     - ``scenario``: a generator name, a scenario JSON path, a Scenario or its dict.
     - ``n_beams``, ``max_range`` [m]: the lidar.
-    - ``max_speed`` [m/s], ``dt`` [s] (control step), ``physics_dt`` [s] (the physics
-      sub-step, and the actuation delay; ``dt`` must be a whole multiple of it; near obstacles
-      it is split further when the robot's and the fastest mover's speeds need it to keep
-      overlaps below 0.01 m, see :mod:`iapf_gym.world`).
+    - ``max_speed`` [m/s] (holonomic; None: 1.0; diff: must be None), ``dt`` [s] (control
+      step), ``physics_dt`` [s] (the physics sub-step, and the actuation delay; ``dt`` must
+      be a whole multiple of it; near obstacles it is split further when the robot's and the
+      fastest mover's speeds need it to keep overlaps below 0.01 m, see :mod:`iapf_gym.world`).
     - Numbers may be Python or numpy scalars (``np.float32(3.0)``), never bools.
     - ``render_mode``: ``"rgb_array"`` (headless frames) or ``"human"`` (a pygame window).
 
     Registered ids: ``IAPF-Nav-v0`` (paper), ``IAPF-Nav-Trap-v0``, ``IAPF-Nav-Unknown-v0``,
-    ``IAPF-Nav-Dynamic-v0``.
+    ``IAPF-Nav-Dynamic-v0``; with the diff robot ``IAPF-Nav-Diff-v0``,
+    ``IAPF-Nav-Trap-Diff-v0``, ``IAPF-Nav-Unknown-Diff-v0``, ``IAPF-Nav-Dynamic-Diff-v0``
+    (:data:`iapf_gym.DIFF_ENV_IDS`); every id takes ``kinematics="diff"``.
 
     ## Version History
-    - v0: initial version.
+    - v0: initial version; the diff robot and ``max_accel`` added (issue 19), the holonomic
+      robot unchanged bit for bit.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 10}

@@ -181,5 +181,5 @@ def cos_sin(angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``math.cos`` and ``math.sin`` of every angle (the libm values pymunk and the single env
     use; numpy's vectorised cos and sin may differ from them in the last bit)."""
     values = angles.tolist()
-    return (np.array([math.cos(a) for a in values], dtype=np.float64),
-            np.array([math.sin(a) for a in values], dtype=np.float64))
+    return (np.fromiter(map(math.cos, values), np.float64, len(values)),
+            np.fromiter(map(math.sin, values), np.float64, len(values)))

@@ -155,15 +155,16 @@ class Lidar:
     def _scan_rotated(self, origins: np.ndarray, circles: np.ndarray, counts: np.ndarray,
                       sizes: np.ndarray, rotations: np.ndarray, out: np.ndarray) -> np.ndarray:
         """:meth:`scan_batch` for rotated robots: ``rotations`` (N, 2) cos, sin."""
-        dx, dy, inverse, toward = self.rotated_directions(
-            np.ascontiguousarray(rotations[:, 0]), np.ascontiguousarray(rotations[:, 1]))
         max_range = float(self.config.max_range)
         if self.backend == "numba":
             if self._rotated_kernel is None:
                 self._rotated_kernel = _numba_rotated_kernel()
-            self._rotated_kernel(origins, circles, counts, sizes, dx, dy, inverse, toward,
+            self._rotated_kernel(origins, circles, counts, sizes,
+                                 np.ascontiguousarray(rotations), self._dx, self._dy,
                                  max_range, CULL_MARGIN, out)
             return out
+        dx, dy, inverse, toward = self.rotated_directions(
+            np.ascontiguousarray(rotations[:, 0]), np.ascontiguousarray(rotations[:, 1]))
         wall_coordinate = np.where(toward, sizes[:, :, None], 0.0)  # (N, 2, n)
         sign = np.where(toward, 1.0, -1.0)
         ahead = (wall_coordinate - origins[:, :, None]) * sign * inverse
@@ -298,20 +299,33 @@ def _numba_rotated_kernel() -> Callable[..., None]:
 
 
 def _scan_rotated_loops(origins: np.ndarray, circles: np.ndarray, counts: np.ndarray,
-                        sizes: np.ndarray, dx: np.ndarray, dy: np.ndarray, inverse: np.ndarray,
-                        toward_far_wall: np.ndarray, max_range: float, cull_margin: float,
+                        sizes: np.ndarray, rotations: np.ndarray, fixed_dx: np.ndarray,
+                        fixed_dy: np.ndarray, max_range: float, cull_margin: float,
                         out: np.ndarray) -> None:  # pragma: no cover - runs compiled
-    """:meth:`Lidar._scan_rotated` as loops: per-env beam tables (N, n), (N, 2, n)."""
-    n_beams = dx.shape[1]
+    """:meth:`Lidar._scan_rotated` as loops: each env's beams rotated by its (cos, sin), with
+    :meth:`Lidar.rotated_directions`' arithmetic (products written out, never fused)."""
+    n_beams = fixed_dx.shape[0]
+    dx = np.empty(n_beams)
+    dy = np.empty(n_beams)
     for env in range(origins.shape[0]):
         ox, oy = origins[env, 0], origins[env, 1]
+        c, s = rotations[env, 0], rotations[env, 1]
         for beam in range(n_beams):
-            wall_x = sizes[env, 0] if toward_far_wall[env, 0, beam] else 0.0
-            wall_y = sizes[env, 1] if toward_far_wall[env, 1, beam] else 0.0
-            sign_x = 1.0 if toward_far_wall[env, 0, beam] else -1.0
-            sign_y = 1.0 if toward_far_wall[env, 1, beam] else -1.0
-            ahead_x = (wall_x - ox) * sign_x * inverse[env, 0, beam]
-            ahead_y = (wall_y - oy) * sign_y * inverse[env, 1, beam]
+            beam_x = c * fixed_dx[beam] - s * fixed_dy[beam]
+            beam_y = s * fixed_dx[beam] + c * fixed_dy[beam]
+            dx[beam], dy[beam] = beam_x, beam_y
+            wall_x, wall_y = beam_x, beam_y
+            if abs(wall_x) < 1e-15:
+                wall_x = 0.0
+            if abs(wall_y) < 1e-15:
+                wall_y = 0.0
+            # 1 / 0 is inf, as numpy's: a beam along a wall never meets it
+            inverse_x = 1.0 / abs(wall_x) if wall_x != 0.0 else math.inf
+            inverse_y = 1.0 / abs(wall_y) if wall_y != 0.0 else math.inf
+            ahead_x = ((sizes[env, 0] - ox) * 1.0 if wall_x > 0.0 else (0.0 - ox) * -1.0) \
+                * inverse_x
+            ahead_y = ((sizes[env, 1] - oy) * 1.0 if wall_y > 0.0 else (0.0 - oy) * -1.0) \
+                * inverse_y
             value = min(ahead_x, ahead_y)
             out[env, beam] = min(value, max_range)
         for index in range(counts[env]):
@@ -326,7 +340,7 @@ def _scan_rotated_loops(origins: np.ndarray, circles: np.ndarray, counts: np.nda
                 if inside <= 0.0:
                     out[env, beam] = 0.0
                     continue
-                along = offset_x * dx[env, beam] + offset_y * dy[env, beam]
+                along = offset_x * dx[beam] + offset_y * dy[beam]
                 discriminant = along * along - inside
                 if discriminant < 0.0:
                     continue

@@ -100,7 +100,8 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         ``DISABLED``, or its value as text (``"NextStep"``, ``"SameStep"``, ``"Disabled"``);
         see the module docstring.
     :param env_kwargs: every argument of :class:`iapf_gym.env.IAPFNavEnv` (``scenario``,
-        ``n_beams``, ``max_range``, ``max_speed``, ``dt``, ``physics_dt``, ``reward_weights``),
+        ``n_beams``, ``max_range``, ``max_speed``, ``dt``, ``physics_dt``, ``reward_weights``,
+        ``kinematics``, ``drive_limits``, ``max_accel``),
         checked by it. ``scenario`` may also be a list of ``num_envs`` sources, one per env.
 
     ``reset(seed=..., options=...)``: ``seed`` is ``None``, an int (env ``i`` gets ``seed +
@@ -188,6 +189,8 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._command = np.zeros((n, 2))  # the previous step's command [m/s], diff: (v, w)
         self._heading = np.zeros(n)  # the diff robot's body angles [rad], unwrapped
         self._turn = np.zeros(n)  # and angular velocities [rad/s]
+        self._cos = np.ones(n)  # math.cos and math.sin of the headings (kept with them)
+        self._sin = np.zeros(n)
         self._distance = np.zeros(n)
         self._clearance_bound = np.full(n, -math.inf)
         self._clearance_exact = np.zeros(n, dtype=bool)
@@ -651,16 +654,18 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         * dt`` with the previous velocities, then ``velocity_func``'s ``v = speed * (cos a,
         sin a)`` and ``w = turn rate``."""
         speed, turn_rate = commands[:, 0], commands[:, 1]
-        position, velocity = self._position[rows], self._velocity[rows]
-        heading, turn = self._heading[rows], self._turn[rows]
-        for dt in (delay, rest):
-            position = position + velocity * dt
-            heading = heading + turn * dt
-            cos, sin = kinematics.cos_sin(heading)
-            velocity = np.column_stack((speed * cos, speed * sin))
-            turn = turn_rate
-        self._position[rows], self._velocity[rows] = position, velocity
-        self._heading[rows], self._turn[rows] = heading, turn
+        position = self._position[rows] + self._velocity[rows] * delay
+        heading = self._heading[rows] + self._turn[rows] * delay
+        cos, sin = kinematics.cos_sin(heading)
+        position[:, 0] += speed * cos * rest  # p + v * dt, each component, as pymunk
+        position[:, 1] += speed * sin * rest
+        heading = heading + turn_rate * rest
+        cos, sin = kinematics.cos_sin(heading)
+        self._position[rows] = position
+        self._velocity[rows, 0] = speed * cos
+        self._velocity[rows, 1] = speed * sin
+        self._heading[rows], self._turn[rows] = heading, turn_rate
+        self._cos[rows], self._sin[rows] = cos, sin
 
     def _world_step(self, index: int, command: np.ndarray) -> None:
         """Env ``index``'s control step by its World (pymunk), its state read back."""
@@ -700,8 +705,10 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._velocity[index] = world.velocity
         self._command[index] = world._command
         if self.world_config.diff:
-            self._heading[index] = world._robot.angle
+            heading = world._robot.angle
+            self._heading[index] = heading
             self._turn[index] = world._robot.angular_velocity
+            self._cos[index], self._sin[index] = math.cos(heading), math.sin(heading)
         for slot, body in enumerate(world._moving_bodies):
             self._circles[index, slot, 0:2] = tuple(body.position)
             self._moving_velocity[index, slot] = tuple(body.velocity)
@@ -730,8 +737,7 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         rows = slice(None) if indices is None else indices
         rotations = None
         if limits is not None:
-            cos, sin = kinematics.cos_sin(self._heading[rows])
-            rotations = np.column_stack((cos, sin))
+            rotations = np.column_stack((self._cos[rows], self._sin[rows]))
         if indices is None:  # every env: write straight into the buffers
             position, goal, size = self._position, self._goal, self._size
             velocity, out = self._velocity, self._observations

@@ -166,3 +166,57 @@ def bench_vector_env(env_id: str = "IAPF-Nav-v0", num_envs: Sequence[int] = VECT
             f"cartpole_vector_{size}"]
     result["single_over_cartpole"] = medians["single"] / medians["cartpole"]
     return result
+
+
+def bench_kinematics(env_id: str = "IAPF-Nav-v0", num_envs: int = 64, steps: int = 20_000,
+                     repeats: int = 5, seed: int = 0) -> dict[str, Any]:
+    """Env-steps/s of the native vector env with the holonomic and the diff robot (issue 19)
+    under random actions, in one run: alternating rounds of about ``steps`` env-steps each
+    after an untimed warm-up, medians, and ``diff_over_holonomic`` (target >= 0.8).
+
+    :param env_id: the suite; the diff robot is the same id with ``kinematics="diff"``.
+    """
+    if steps < 1 or repeats < 1 or num_envs < 1:
+        raise ValueError(f"steps, repeats and num_envs: expected positive integers, got "
+                         f"{steps}, {repeats}, {num_envs}")
+    rng = np.random.default_rng(seed)
+    count = max(math.ceil(steps / num_envs), MIN_VECTOR_STEPS)
+    actions = rng.uniform(-1.0, 1.0, size=(count, num_envs, 2)).astype(np.float32)
+    runners: dict[str, Callable[[int], float]] = {}
+    closers: list[Any] = []
+    for kinematics in ("holonomic", "diff"):
+        env = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
+                           kinematics=kinematics)
+        closers.append(env)
+        runners[kinematics] = _vector_runner(env, actions, seed)
+    rates: dict[str, list[float]] = {name: [] for name in runners}
+    for run in runners.values():
+        run(max(count, 300))
+    for _ in range(repeats):
+        for name, run in runners.items():
+            rates[name].append(run(count))
+    for env in closers:
+        env.close()
+    medians = {name: statistics.median(values) for name, values in rates.items()}
+    return {"env_id": env_id, "num_envs": num_envs, "steps": steps, "repeats": repeats,
+            "holonomic_steps_per_s": medians["holonomic"], "diff_steps_per_s": medians["diff"],
+            "diff_over_holonomic": medians["diff"] / medians["holonomic"]}
+
+
+if __name__ == "__main__":  # python -m agents.bench.env --kinematics [--num-envs 64]
+    import argparse
+    import json
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--kinematics", action="store_true",
+                        help="the diff robot's env-steps/s against the holonomic one's")
+    parser.add_argument("--env-id", default="IAPF-Nav-v0")
+    parser.add_argument("--num-envs", type=int, default=64)
+    parser.add_argument("--steps", type=int, default=20_000)
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+    if args.kinematics:
+        report = bench_kinematics(args.env_id, args.num_envs, args.steps, args.repeats)
+    else:
+        report = bench_env(args.env_id, args.steps, args.repeats)
+    print(json.dumps(report, indent=2))
