@@ -20,21 +20,33 @@ Jump Point Search, which the planner used on the binary grid, prunes symmetric p
 cost, and a weighted grid has none to prune, so the search runs instead as Dijkstra's algorithm
 on *reduced costs* ``w'(m, n) = w(m, n) + h(n) - h(m)`` (non-negative since ``h`` is
 consistent), which expands the nodes in the order of A*'s ``f`` (Hart, Nilsson and Raphael's
-A* is Dijkstra on reduced costs). The Dijkstra is ``scipy.sparse.csgraph.dijkstra`` over a
-compressed sparse row graph built once per grid: a map update rewrites only the weights of the
-edges around the cells whose cost changed.
+A* is Dijkstra on reduced costs).
 
-The heuristic is eq. (13) tightened: the known map's cost-to-go, computed once per goal by a
-Dijkstra from the goal on the known layer. The sensed layer only adds cost, so it stays a lower
-bound of the true cost-to-go (admissible and consistent) and is at least the Euclidean
-distance; while nothing is sensed, that Dijkstra's tree is itself the optimal path, and a
-replan explores only where the sensed obstacles raised the cost. The search stops at a bound
-on the excess over the heuristic (A*'s expansions are the nodes with ``f <= C*``): 0.05 m, then
-0.5 m, 4 m, and none. ``tests/planners/test_astar.py`` checks the cost against a textbook A*
-and against Dijkstra over every cell, with and without sensed cells, on random maps to 1e-9.
-Measured by ``iapf-nav bench planners`` on the paper map at 0.1 m: about 12 ms for the first
-plan of an episode on a fresh grid (the graph's weights and the heuristic's Dijkstra included),
-0.4 ms for a replan on an unchanged map, and a textbook heapq A* on the same weighted grid 51 ms.
+The heuristic is eq. (13) tightened: the known map's cost-to-go toward the goal. The sensed
+layer only adds cost, so it stays a lower bound of the true cost-to-go (admissible and
+consistent) and is at least the Euclidean distance; while nothing is sensed, the path is read
+straight off it, and a replan explores only where the sensed obstacles raised the cost.
+
+Two backends (``backend=``, :func:`resolve_backend`) give the same paths and costs:
+
+- ``"numba"`` (the ``fast`` extra; ``"auto"`` picks it where installed):
+  :mod:`agents.planners.astar_kernel`, compiled on first use. The heuristic is a Reverse
+  Resumable A* from the goal (Silver 2005) that closes only the cells a question needs (the
+  first plan: the cells with ``g + e <= C*``, about a quarter of the paper map); the start's
+  A* computes its weights from the cost factors on the fly and stops at the goal.
+- ``"numpy"``: ``scipy.sparse.csgraph.dijkstra`` over a compressed sparse row graph built once
+  per grid (a map update rewrites only the weights of the edges around the cells whose cost
+  changed); the heuristic is one Dijkstra over the whole known map, and the start's search
+  settles every node within a bound on the excess over the heuristic (A*'s expansions are the
+  nodes with ``f <= C*``): 0.05 m, then 0.5 m, 4 m, and none, or the ``bound`` given.
+
+Both read the path off their distance field with the same rule
+(:func:`agents.planners.astar_walk.walk_down`: steepest descent, ties to the lowest neighbour
+slot), so equal-cost alternatives do not depend on a heap's tie order.
+``tests/planners/test_astar.py`` checks the two backends against each other (cells equal,
+costs to 1e-9) and the cost against a textbook A* and Dijkstra over every cell, with and
+without sensed cells, on random maps and the paper's. ``iapf-nav bench planners`` times both
+against a textbook heapq A* on the paper map: ``docs/performance-astar.md``.
 
 An unreachable goal is answered when the search has exhausted the start's connected region.
 
@@ -57,12 +69,14 @@ and replans when they block the rest of its path.
 from __future__ import annotations
 
 import functools
+import importlib.util
 import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from agents.planners import astar_walk
 from agents.planners.following import PathWatch
 from agents.planners.mapping import LidarMapper
 from agents.planners.occupancy import DEFAULT_RESOLUTION, CostModel, GridSpec, OccupancyGrid
@@ -94,10 +108,38 @@ def _csgraph() -> tuple[object, object]:
 
 
 # -- the graph ---------------------------------------------------------------------------------
+BACKENDS = ("auto", "numba", "numpy")
+
+
+def numba_available() -> bool:
+    """Whether numba (the ``fast`` extra) is installed, without importing it."""
+    return importlib.util.find_spec("numba") is not None
+
+
+def resolve_backend(backend: str) -> str:
+    """The search backend that ``backend`` names: ``"numba"`` (the compiled kernels of
+    :mod:`agents.planners.astar_kernel`, the ``fast`` extra), ``"numpy"`` (numpy and
+    ``scipy.sparse.csgraph``), or ``"auto"``: numba where it is installed, numpy otherwise.
+    Both give the same paths, and costs equal to 1e-9.
+
+    :raises ValueError: for any other name; ImportError for ``"numba"`` without numba.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend: expected one of {', '.join(map(repr, BACKENDS))}, got "
+                         f"{backend!r}")
+    if backend == "auto":
+        return "numba" if numba_available() else "numpy"
+    if backend == "numba" and not numba_available():
+        raise ImportError("backend='numba': expected numba to be installed, got none; "
+                          "install it with: pip install 'iapf-gym[fast]', or use "
+                          "backend='numpy'")
+    return backend
+
+
 @functools.lru_cache(maxsize=4)
 def _structure(rows: int, columns: int) -> tuple[np.ndarray, np.ndarray]:
     """Column indices and row pointers of the 8-slot graph of a grid (shared, read-only):
-    slot k of cell n points at n + offset k (the offsets of :class:`CostGraph`). Padding cells
+    slot k of cell n points at n + offset k (the offsets of :class:`GridGraph`). Padding cells
     are lethal (their weights stay inf); wrapping their slots keeps every row's indices
     distinct and inside the matrix."""
     stride = columns + 2
@@ -112,74 +154,246 @@ def _structure(rows: int, columns: int) -> tuple[np.ndarray, np.ndarray]:
     return indices, indptr
 
 
-class CostGraph:
-    """The 8-connected graph of a grid with the weights of eq. (12) times the cost factors, as
-    a compressed sparse row matrix over the padded flat cells (8 slots per cell), holding the
-    reduced costs toward one goal (see the module docstring).
+class GridGraph:
+    """What both backends share: the 8 moves of the padded flat grid, the goal, whether the
+    map is still the known one, and the search that reads the path off a distance field with
+    :func:`agents.planners.astar_walk.walk_down`.
+
+    A backend provides the heuristic (:meth:`_start_heuristic`, :meth:`_heuristic_of`,
+    :meth:`_ready_walk`, the field :attr:`heuristic_field`), the start's search
+    (:meth:`_search_from`) and the walk (:meth:`_walk`: compiled or not).
 
     :param spec: the grid geometry.
     :param known_cost: flat padded cost factors of the known layer (the heuristic's map).
     """
 
+    backend = ""
+    # bounds [m] on the reduced distance (the excess over the heuristic that sensed obstacles
+    # add) that the start's search tries in turn when no bound is given
+    _excess_limits: tuple[float, ...] = (math.inf,)
+
     def __init__(self, spec: GridSpec, known_cost: np.ndarray) -> None:
-        csr_matrix, _ = _csgraph()
         stride = spec.padded_columns
-        size = spec.padded_size
         self.spec = spec
-        self.size = size
+        self.size = spec.padded_size
         self.known_cost = known_cost
-        # neighbour slots in increasing offset order
+        # neighbour slots in increasing offset order (slot 7 - k is the reverse of slot k)
         self.offsets = np.array((-stride - 1, -stride, -stride + 1, -1, 1, stride - 1, stride,
                                  stride + 1), dtype=np.intp)
         self.diagonal = np.array((True, False, True, False, False, True, False, True))
         self.lengths = np.where(self.diagonal, _SQRT2, 1.0) * spec.resolution
+        self.half_lengths = 0.5 * self.lengths
         # the two cells a diagonal move passes between: its x part and its y part
         self.side_x = np.array((-1, 0, 1, 0, 0, -1, 0, 1), dtype=np.intp)
         self.side_y = np.array((-stride, 0, -stride, 0, 0, stride, 0, stride), dtype=np.intp)
-        indices, indptr = _structure(spec.rows, spec.columns)
-        data = np.full(8 * size, np.inf)
-        self.matrix = csr_matrix((data, indices, indptr), shape=(size, size), copy=False)
-        self._cost_seen = np.full(size, np.inf)
-        self._heuristic = np.zeros(size)
-        self._tree: np.ndarray | None = None
-        self._reduced = False
+        self._zeros = np.zeros(self.size)
+        self.heuristic_field = np.full(self.size, np.inf)
+        self._cost = known_cost
+        self._on_known = True
         self.goal: int | None = None
-        self._neighbourhood = np.concatenate(([0], self.offsets))
-        self._interior = (stride + 1, size - stride - 1)
-
-    def heuristic(self, goal: int) -> tuple[np.ndarray, np.ndarray]:
-        """h of every padded flat cell toward ``goal`` [m]: the cost-to-go on the known layer
-        (``inf`` where the known map alone cannot reach the goal), and the tree of the
-        shortest paths to the goal (each cell's next cell; see :meth:`sync`)."""
-        _, dijkstra = _csgraph()
-        self._heuristic = np.zeros(self.size)
-        self._cost_seen = self.known_cost.copy()
-        self._rewrite(None)  # the plain weights of eq. (12) on the known layer (h = 0)
-        # the weights are symmetric, so the distances from the goal are the costs-to-go
-        return dijkstra(self.matrix, indices=goal, return_predecessors=True)
 
     def sync(self, cost: np.ndarray, goal: int) -> None:
-        """Bring the weights up to date with the grid's ``cost`` and the reduced costs with
-        ``goal`` (only the edges around changed cells, unless the goal changed).
+        """Bring the search up to date with the grid's ``cost`` and with ``goal``.
 
-        For a new goal the heuristic is computed first: the cost-to-go from every cell on the
-        known layer, by one Dijkstra from the goal. The sensed layer only adds cost, so it is
-        a lower bound of the true cost-to-go at least as large as eq. (13)'s Euclidean
-        distance (every factor is at least 1), and it is consistent: the tightest admissible
-        heuristic the known map gives, which keeps a replan's search to the region the sensed
-        obstacles changed. While nothing is sensed the same Dijkstra's tree is the answer, and
-        the reduced costs are written only when the map first departs from the known one."""
+        For a new goal the heuristic starts afresh: the cost-to-go on the known layer, by a
+        search from the goal. The sensed layer only adds cost, so it is a lower bound of the
+        true cost-to-go at least as large as eq. (13)'s Euclidean distance (every factor is at
+        least 1), and it is consistent: the tightest admissible heuristic the known map gives,
+        which keeps a replan's search to the region the sensed obstacles changed. While the
+        map is the known one, that field answers by itself (the path walks down it)."""
         if goal != self.goal:
             self.goal = goal
-            self._heuristic, self._tree = self.heuristic(goal)
-            self._reduced = False
-        if not self._reduced:
-            if np.array_equal(cost, self._cost_seen):
-                return  # still the known map: the tree answers
+            self._start_heuristic(goal)
+        self._on_known = bool(np.array_equal(cost, self.known_cost))
+        self._cost = cost
+
+    def search(self, start: int, goal: int, bound: float | None = None) -> SearchResult:
+        """A* (Dijkstra on the reduced costs) from ``start`` to ``goal`` (padded flat cells),
+        with the map as of the last :meth:`sync` for this goal.
+
+        :param bound: an upper bound [m] on the path cost, if one is known (a path found
+            earlier); the search then explores no node with ``f`` above it (and searches
+            again without it if that finds nothing).
+        """
+        if goal != self.goal:
+            raise RuntimeError(f"search: expected sync(cost, {goal}) first, got the graph "
+                               f"synced to goal {self.goal}")
+        h_start = self._heuristic_of(start)
+        if not math.isfinite(h_start):  # not even the known map joins them
+            return SearchResult(False, math.inf, [], 0)
+        if self._on_known:
+            # the known map as it is: walk down the heuristic's own field
+            self._ready_walk(start, h_start)
+            h = self.heuristic_field
+            path = self._walk(h, self.known_cost, self._zeros, start, goal)
+            return SearchResult(True, h_start, path.tolist(), len(path), h_start - h[path])
+        if bound is not None and math.isfinite(bound):
+            limits = [bound - h_start + 1e-6, math.inf]
+        else:
+            limits = self._excess_limits
+        explored = 0
+        for limit in limits:
+            distance, settled = self._search_from(start, goal, limit)
+            explored += settled
+            # a goal settled just under the limit may have tied cells past it: the next
+            # limit, so that the walk sees the same cells in both backends
+            if distance[goal] <= limit - astar_walk.SETTLE_SLACK or (
+                    limit == math.inf and math.isfinite(distance[goal])):
+                break
+        else:
+            return SearchResult(False, math.inf, [], explored)
+        h = self.heuristic_field
+        path = self._walk(distance, self._cost, h, goal, start)[::-1]
+        g = distance[path] + h_start - h[path]
+        return SearchResult(True, float(g[-1]), path.tolist(), explored, g)
+
+    # -- the backend's part --------------------------------------------------------------------
+    def _start_heuristic(self, goal: int) -> None:
+        raise NotImplementedError
+
+    def _heuristic_of(self, cell: int) -> float:
+        """h of ``cell`` [m] (``inf`` where the known map alone cannot reach the goal)."""
+        raise NotImplementedError
+
+    def _ready_walk(self, start: int, h_start: float) -> None:
+        """Make :attr:`heuristic_field` final wherever the walk from ``start`` looks."""
+
+    def _search_from(self, start: int, goal: int, limit: float) -> tuple[np.ndarray, int]:
+        """(reduced distance [m] from ``start`` on the current cost of every cell the search
+        settled, ``inf`` elsewhere; the number settled), settling the goal and every cell
+        within :data:`astar_walk.SETTLE_SLACK` of its distance, none beyond ``limit``."""
+        raise NotImplementedError
+
+    def _walk(self, field: np.ndarray, cost: np.ndarray, h: np.ndarray, origin: int,
+              source: int) -> np.ndarray:
+        raise NotImplementedError
+
+
+class KernelGraph(GridGraph):
+    """The numba backend (:mod:`agents.planners.astar_kernel`): the weights computed on the fly
+    from the cost factors, the heuristic a Reverse Resumable A* from the goal that closes only
+    what is asked of it, and the start's search stopping at the goal, so a plan costs what it
+    explores."""
+
+    backend = "numba"
+
+    def __init__(self, spec: GridSpec, known_cost: np.ndarray) -> None:
+        super().__init__(spec, known_cost)
+        from agents.planners import astar_kernel  # imports numba: only for this backend
+
+        self._kernel = astar_kernel
+        self._anchor = -1
+
+    def _start_heuristic(self, goal: int) -> None:
+        size = self.size
+        self._anchor = -1  # set by the first start asked about
+        self._tentative = np.full(size, np.inf)
+        self._closed = np.zeros(size, dtype=np.bool_)
+        self.heuristic_field = np.full(size, np.inf)
+        capacity = 8 * size + 1
+        self._keys = np.empty(capacity)
+        self._items = np.empty(capacity, dtype=np.int64)
+        self._keys[0], self._items[0] = 0.0, goal
+        self._count = np.ones(1, dtype=np.int64)
+        self._tentative[goal] = 0.0
+
+    def _state(self) -> tuple[object, ...]:
+        return (self.offsets, self.half_lengths, self.side_x, self.side_y,
+                self.spec.padded_columns, self.spec.resolution, self._anchor,
+                self._tentative, self._closed, self.heuristic_field, self._keys, self._items,
+                self._count)
+
+    def _settle(self, until_cell: int, until_f: float) -> None:
+        self._kernel.settle_backward(self.known_cost, *self._state(), until_cell, until_f)
+
+    def _heuristic_of(self, cell: int) -> float:
+        if self._anchor < 0:
+            self._anchor = cell
+            stride = self.spec.padded_columns
+            row, column = divmod(self.goal if self.goal is not None else cell, stride)
+            # the goal's priority: its Euclidean distance to the anchor
+            self._keys[0] = self.spec.resolution * math.hypot(row - cell // stride,
+                                                              column - cell % stride)
+        if not self._closed[cell]:
+            self._settle(cell, -math.inf)
+        return float(self.heuristic_field[cell])
+
+    def _ready_walk(self, start: int, h_start: float) -> None:
+        # the walk from start looks only at cells of priority at most start's (the Euclidean
+        # distance to the anchor changes along a move by no more than the move costs)
+        stride = self.spec.padded_columns
+        anchor = self._anchor
+        euclid = self.spec.resolution * math.hypot(start // stride - anchor // stride,
+                                                   start % stride - anchor % stride)
+        self._settle(-1, h_start + euclid + astar_walk.SETTLE_SLACK)
+
+    def _search_from(self, start: int, goal: int, limit: float) -> tuple[np.ndarray, int]:
+        distance, settled = self._kernel.search_forward(self._cost, self.known_cost,
+                                                        *self._state(), start, goal, limit)
+        return distance, int(settled)
+
+    def _walk(self, field: np.ndarray, cost: np.ndarray, h: np.ndarray, origin: int,
+              source: int) -> np.ndarray:
+        return self._kernel.walk_down(field, cost, h, origin, source, self.offsets,
+                                      self.half_lengths, self.side_x, self.side_y)
+
+
+class CostGraph(GridGraph):
+    """The numpy backend: the 8-connected graph of a grid with the weights of eq. (12) times
+    the cost factors, as a compressed sparse row matrix over the padded flat cells (8 slots per
+    cell) searched by ``scipy.sparse.csgraph.dijkstra``, holding the reduced costs toward one
+    goal (see the module docstring). The heuristic is one Dijkstra over the whole known map; a
+    map update rewrites only the weights of the edges around the cells whose cost changed; the
+    path walk runs interpreted."""
+
+    backend = "numpy"
+    # scipy cannot stop at the goal: small limits first (none on the known map: the search
+    # then settles little more than the path itself)
+    _excess_limits = (0.05, 0.5, 4.0, math.inf)
+
+    def __init__(self, spec: GridSpec, known_cost: np.ndarray) -> None:
+        super().__init__(spec, known_cost)
+        csr_matrix, _ = _csgraph()
+        indices, indptr = _structure(spec.rows, spec.columns)
+        data = np.full(8 * self.size, np.inf)
+        self.matrix = csr_matrix((data, indices, indptr), shape=(self.size, self.size),
+                                 copy=False)
+        self._cost_seen = np.full(self.size, np.inf)  # the cost the weights were written for
+        self._weights_h: np.ndarray | None = None  # the heuristic they were written for
+        self._neighbourhood = np.concatenate(([0], self.offsets))
+        self._interior = (spec.padded_columns + 1, self.size - spec.padded_columns - 1)
+        # the interpreted walk reads Python numbers faster than numpy scalars (same values)
+        self._walk_moves = (tuple(int(value) for value in self.offsets),
+                            tuple(float(value) for value in self.half_lengths),
+                            tuple(int(value) for value in self.side_x),
+                            tuple(int(value) for value in self.side_y))
+
+    def _start_heuristic(self, goal: int) -> None:
+        # plain weights (h = 0) on the known layer: symmetric, so the distances from the goal
+        # are the costs-to-go
+        self.heuristic_field = self._dijkstra(self.known_cost, self._zeros, goal, math.inf)
+
+    def _heuristic_of(self, cell: int) -> float:
+        return float(self.heuristic_field[cell])
+
+    def _search_from(self, start: int, goal: int, limit: float) -> tuple[np.ndarray, int]:
+        # scipy cannot stop at a target: it settles everything within the limit
+        distance = self._dijkstra(self._cost, self.heuristic_field, start, limit)
+        return distance, int(np.count_nonzero(np.isfinite(distance)))
+
+    def _dijkstra(self, cost: np.ndarray, h: np.ndarray, source: int, limit: float
+                  ) -> np.ndarray:
+        _, dijkstra = _csgraph()
+        self._write_for(cost, h)
+        return dijkstra(self.matrix, indices=source, limit=max(limit, 0.0))
+
+    def _write_for(self, cost: np.ndarray, h: np.ndarray) -> None:
+        """Bring the weights to ``cost`` and ``h``: all of them for a new ``h``, otherwise
+        only the edges around the cells whose cost changed."""
+        if h is not self._weights_h:
+            self._weights_h = h
             self._cost_seen = cost.copy()
             self._rewrite(None)
-            self._reduced = True
-            self._tree = None
             return
         changed = np.flatnonzero(cost != self._cost_seen)
         if changed.size == 0:
@@ -191,12 +405,18 @@ class CostGraph:
             self._rewrite(np.unique((changed[:, None] + self._neighbourhood[None, :])
                                     .reshape(-1)))
 
+    def _walk(self, field: np.ndarray, cost: np.ndarray, h: np.ndarray, origin: int,
+              source: int) -> np.ndarray:
+        return astar_walk.walk_down(field, cost, h, origin, source, *self._walk_moves)
+
     def _rewrite(self, rows: np.ndarray | None) -> None:
         """Recompute the reduced weights of the edges leaving ``rows`` (all when ``None``).
 
         Only the cells from (1, 1) to the last interior cell are rewritten: every neighbour
         of those lies in the array, and the padding cells, lethal, keep their ``inf``."""
-        cost, h = self._cost_seen, self._heuristic
+        cost, h = self._cost_seen, self._weights_h
+        if h is None:
+            raise RuntimeError("_rewrite: expected a heuristic to write for, got none")
         low, high = self._interior
         data = self.matrix.data.reshape(self.size, 8)
         with np.errstate(invalid="ignore"):  # inf - inf where h is inf: handled below
@@ -233,52 +453,6 @@ class CostGraph:
         np.fmax(weight, 0.0, out=weight)
         weight[~np.isfinite(h[rows])] = np.inf
         data[rows] = weight
-
-    def search(self, start: int, goal: int, bound: float | None = None) -> SearchResult:
-        """A* (Dijkstra on the reduced costs) from ``start`` to ``goal`` (padded flat cells),
-        with the weights as of the last :meth:`sync` for this goal.
-
-        :param bound: an upper bound [m] on the path cost, if one is known (a path found
-            earlier); the search then explores no node with ``f`` above it.
-        """
-        _, dijkstra = _csgraph()
-        if goal != self.goal:
-            raise RuntimeError(f"search: expected sync(cost, {goal}) first, got the graph "
-                               f"synced to goal {self.goal}")
-        h_start = float(self._heuristic[start])
-        if not math.isfinite(h_start):  # not even the known map joins them
-            return SearchResult(False, math.inf, [], 0)
-        if not self._reduced and self._tree is not None:
-            # the known map as it is: follow the tree of the Dijkstra from the goal
-            tree = self._tree
-            cells = [start]
-            while cells[-1] != goal:
-                cells.append(int(tree[cells[-1]]))
-            path = np.asarray(cells, dtype=np.intp)
-            return SearchResult(True, h_start, cells, len(cells),
-                                h_start - self._heuristic[path])
-        if bound is not None and math.isfinite(bound):
-            limits = [bound - h_start + 1e-6, math.inf]
-        else:
-            # excess [m] over the known-map cost-to-go that sensed obstacles may add: none on
-            # the known map (the search then settles little more than the path itself)
-            limits = [0.05, 0.5, 4.0, math.inf]
-        explored = 0
-        for limit in limits:
-            distance, predecessors = dijkstra(self.matrix, indices=start, limit=max(limit, 0.0),
-                                              return_predecessors=True)
-            explored += int(np.count_nonzero(np.isfinite(distance)))
-            if math.isfinite(distance[goal]):
-                break
-        else:
-            return SearchResult(False, math.inf, [], explored)
-        cells = [goal]
-        while cells[-1] != start:
-            cells.append(int(predecessors[cells[-1]]))
-        cells.reverse()
-        path = np.asarray(cells, dtype=np.intp)
-        g = distance[path] + h_start - self._heuristic[path]
-        return SearchResult(True, float(g[-1]), cells, explored, g)
 
 
 @dataclass
@@ -329,21 +503,26 @@ class AStarPlanner:
     :param snap_distance: how far [m] a start or goal in a lethal cell may be moved to the
         nearest cell that is not (a robot brushing an obstacle, a goal closer to an obstacle
         than the robot radius); ``None`` means the grid's inflation plus two cells.
+    :param backend: ``"auto"`` (numba where installed), ``"numba"`` or ``"numpy"``: see
+        :func:`resolve_backend`.
     """
 
-    def __init__(self, grid: OccupancyGrid, snap_distance: float | None = None) -> None:
+    def __init__(self, grid: OccupancyGrid, snap_distance: float | None = None,
+                 backend: str = "auto") -> None:
         self.grid = grid
         self.snap_distance = (grid.inflation + 2.0 * grid.spec.resolution
                               if snap_distance is None else float(snap_distance))
         if not (math.isfinite(self.snap_distance) and self.snap_distance >= 0.0):
             raise ValueError(f"snap_distance: expected a distance >= 0 [m], got "
                              f"{self.snap_distance}")
-        self._graph: CostGraph | None = None
+        self.backend = resolve_backend(backend)
+        self._graph: GridGraph | None = None
 
-    def graph(self, goal_cell: int) -> CostGraph:
+    def graph(self, goal_cell: int) -> GridGraph:
         """The search graph, synced with the grid's current cost and ``goal_cell``."""
         if self._graph is None:
-            self._graph = CostGraph(self.grid.spec, self.grid.known_cost)
+            kind = KernelGraph if self.backend == "numba" else CostGraph
+            self._graph = kind(self.grid.spec, self.grid.known_cost)
         self._graph.sync(self.grid.cost, goal_cell)
         return self._graph
 
@@ -449,6 +628,25 @@ def _drop_repeats(points: np.ndarray) -> np.ndarray:
     return points[keep]
 
 
+def warm_up(backend: str = "auto") -> float:
+    """Plan once on a small grid, with and without sensed cells, so that the numba backend's
+    kernels are compiled (or loaded from the on-disk cache) before anything is timed.
+
+    :returns: the time it took [s] (numba's first-call compile, about a second or two, or the
+        cache load; the numpy backend's small plans).
+    """
+    began = time.perf_counter()
+    spec = GridSpec((3.0, 2.0), 0.1)
+    grid = OccupancyGrid(spec, np.array([[1.5, 1.0, 0.3]]), 0.1)
+    planner = AStarPlanner(grid, backend=backend)
+    start, goal = np.array([0.3, 0.3]), np.array([2.7, 1.7])
+    planner.plan(start, goal)
+    grid.add_sensed(np.array([[2.0, 1.0]]))
+    planner.plan(start, goal)
+    planner.plan(start, goal, bound=10.0)
+    return time.perf_counter() - began
+
+
 # -- policy ----------------------------------------------------------------------------------
 def steer(position: np.ndarray, target: np.ndarray, speed: float) -> np.ndarray:
     """Velocity command [m/s] of magnitude ``speed`` toward ``target`` (zero at the target)."""
@@ -516,12 +714,15 @@ class AStarPolicy(PlanningPolicy):
     def _act(self, perception: Perception) -> np.ndarray:
         position = perception.position
         if self.mapper is not None and self.status == "running":
-            _, _, new_cells = self.mapper.update(position, perception.ranges)
+            _, _, new_cells = self.mapper.update(position, perception.ranges,
+                                                 perception.beam_directions, perception.heading)
             if (self.watch is not None and self.grid is not None
                     and self.watch.touched_by(new_cells, self.grid)):
                 self._plan(position, "blocked")
         if self.follower is None or self.status != "running":
             return np.zeros(2)
+        if self.episode is not None and self.episode.is_diff:
+            return self.pursue(perception)  # regulated pure pursuit (agents.planners.unicycle)
         target, remaining = self.follower.carrot(position, self.lookahead)
         speed = self.episode.max_speed if self.episode is not None else 1.0
         return steer(position, target, speed * min(1.0, remaining / self.slow_radius))

@@ -12,11 +12,25 @@ import numpy as np
 import pytest
 
 from agents.bench.planners import textbook_astar
-from agents.planners.astar import AStarPlanner, AStarPolicy, CostGraph, heuristic, step_cost
+from agents.planners import astar
+from agents.planners.astar import (
+    AStarPlanner,
+    AStarPolicy,
+    CostGraph,
+    GridGraph,
+    KernelGraph,
+    heuristic,
+    resolve_backend,
+    step_cost,
+)
 from agents.planners.occupancy import GridSpec, OccupancyGrid
 from tests.planners.helpers import UNKNOWN_WALL, dijkstra_cost, run_episode
 
 PAPER = GridSpec((25.0, 20.0), 0.1)
+GRAPHS = [CostGraph, pytest.param(KernelGraph, marks=pytest.mark.skipif(
+    not astar.numba_available(), reason="the numba backend needs numba (the fast extra)"))]
+needs_numba = pytest.mark.skipif(not astar.numba_available(),
+                                 reason="the numba backend needs numba (the fast extra)")
 
 
 def _random_circles(rng: np.random.Generator, count: int) -> np.ndarray:
@@ -75,9 +89,9 @@ def test_cost_equals_dijkstra_on_random_circle_maps(map_seed: int) -> None:
         assert abs(cost - reference) <= 1e-9
 
 
-@pytest.mark.parametrize("map_seed", range(40))
-def test_cost_equals_the_textbook_astar_on_random_cost_noise(map_seed: int) -> None:
-    """Small grids of random factors and lethal cells (many corners, uneven costs)."""
+def _noise_grid(map_seed: int) -> tuple[GridSpec, np.ndarray, np.ndarray, int, int]:
+    """A small grid of random factors and lethal cells (many corners, uneven costs): spec,
+    padded cost, a weaker known layer (every free cell 1), start and goal."""
     rng = np.random.default_rng(2000 + map_seed)
     rows, columns = int(rng.integers(2, 30)), int(rng.integers(2, 30))
     spec = GridSpec((columns * 1.0, rows * 1.0), 1.0)
@@ -90,19 +104,176 @@ def test_cost_equals_the_textbook_astar_on_random_cost_noise(map_seed: int) -> N
         cost[1, 1] = cost[rows, columns] = 1.0
         free_cells = np.flatnonzero(np.isfinite(cost))
     start, goal = (int(cell) for cell in rng.choice(free_cells, 2, replace=False))
-    known = np.where(np.isfinite(cost), 1.0, np.inf).reshape(-1)  # a weaker known map
-    graph = CostGraph(spec, known)
-    graph.sync(cost.reshape(-1), goal)
+    known = np.where(np.isfinite(cost), 1.0, np.inf).reshape(-1)
+    return spec, cost.reshape(-1), known, start, goal
+
+
+@pytest.mark.parametrize("graph_kind", GRAPHS)
+@pytest.mark.parametrize("map_seed", range(40))
+def test_cost_equals_the_textbook_astar_on_random_cost_noise(map_seed: int,
+                                                            graph_kind: type[GridGraph]
+                                                            ) -> None:
+    """Small grids of random factors and lethal cells (many corners, uneven costs)."""
+    spec, cost, known, start, goal = _noise_grid(map_seed)
+    graph = graph_kind(spec, known)
+    graph.sync(cost, goal)
     result = graph.search(start, goal)
-    stride = columns + 2
-    reference, _ = textbook_astar(np.isfinite(inner), _cell(start, stride),
-                                  _cell(goal, stride), 1.0, np.where(np.isfinite(inner),
-                                                                      inner, 1.0))
+    stride = spec.padded_columns
+    factors = _unpadded(cost, spec)
+    reference, _ = textbook_astar(np.isfinite(factors), _cell(start, stride),
+                                  _cell(goal, stride), 1.0,
+                                  np.where(np.isfinite(factors), factors, 1.0))
     if math.isinf(reference):
         assert not result.found
     else:
         assert result.found
         assert abs(result.cost - reference) <= 1e-9
+
+
+def _both(spec: GridSpec, known: np.ndarray) -> tuple[CostGraph, KernelGraph]:
+    return CostGraph(spec, known), KernelGraph(spec, known)
+
+
+def _assert_same_search(graphs: tuple[CostGraph, KernelGraph], cost: np.ndarray, start: int,
+                        goal: int, bound: float | None = None) -> float:
+    """Both backends find the same cells, costs and g to 1e-9; returns the cost."""
+    results = []
+    for graph in graphs:
+        graph.sync(cost, goal)
+        results.append(graph.search(start, goal, bound))
+    numpy_result, numba_result = results
+    assert numba_result.found == numpy_result.found
+    assert numba_result.cells == numpy_result.cells
+    if numpy_result.found:
+        assert abs(numba_result.cost - numpy_result.cost) <= 1e-9
+        assert np.max(np.abs(numba_result.g - numpy_result.g)) <= 1e-9
+    return numpy_result.cost
+
+
+def _textbook_cost(spec: GridSpec, cost: np.ndarray, start: int, goal: int) -> float:
+    factors = _unpadded(cost, spec)
+    stride = spec.padded_columns
+    return textbook_astar(np.isfinite(factors), _cell(start, stride), _cell(goal, stride),
+                          spec.resolution, np.where(np.isfinite(factors), factors, 1.0))[0]
+
+
+@needs_numba
+@pytest.mark.parametrize("map_seed", range(12))
+def test_numba_and_numpy_backends_agree_on_random_cost_noise(map_seed: int) -> None:
+    """Same cells and costs on uneven small grids, from the start and from a second start
+    (the numba heuristic resumes its search), with a bound, and against the textbook."""
+    spec, cost, known, start, goal = _noise_grid(map_seed)
+    graphs = _both(spec, known)
+    found = _assert_same_search(graphs, cost, start, goal)
+    reference = _textbook_cost(spec, cost, start, goal)
+    assert found == reference or abs(found - reference) <= 1e-9
+    free_cells = np.flatnonzero(np.isfinite(cost))
+    other = int(free_cells[map_seed % free_cells.size])
+    _assert_same_search(graphs, cost, other, goal)
+    if math.isfinite(found):
+        _assert_same_search(graphs, cost, start, goal, bound=found + 0.5)
+
+
+def _paper_map_grids() -> list[OccupancyGrid]:
+    """The known maps of IAPF-Nav-v0 seeds 0 and 1 at 0.1 m, as the planners grid them."""
+    from agents.bench.planners import _paper_maps
+
+    return [OccupancyGrid(GridSpec(size, 0.1), known, robot_radius)
+            for known, size, robot_radius in _paper_maps([0, 1])]
+
+
+@needs_numba
+@pytest.mark.parametrize("map_seed", [*range(6), "paper-0", "paper-1"])
+def test_numba_and_numpy_backends_agree_on_paper_sized_maps(map_seed: int | str) -> None:
+    """Random circle maps and the paper's own: the same cells and costs (to 1e-9) on the
+    known map, from a second start, and after sensed cells changed the cost (the reduced
+    search), each equal to the textbook A*'s cost."""
+    rng = np.random.default_rng(7000 + (map_seed if isinstance(map_seed, int)
+                                        else 100 + int(map_seed[-1])))
+    if isinstance(map_seed, str):
+        grid = _paper_map_grids()[int(map_seed[-1])]
+    else:
+        grid = OccupancyGrid(PAPER, _corner_to_corner_map(rng, 40), 0.2)
+    spec = grid.spec
+    planner = AStarPlanner(grid, backend="numba")
+    start_cell = planner.plan(np.array([1.0, 1.0]), np.array([24.0, 19.0])).cells[0]
+    goal_cell = planner.plan(np.array([1.0, 1.0]), np.array([24.0, 19.0])).cells[-1]
+    graphs = _both(spec, grid.known_cost)
+    free_cells = np.flatnonzero(grid.free)
+    second = int(rng.choice(free_cells))
+    for start in (start_cell, second):
+        cost = _assert_same_search(graphs, grid.cost, start, goal_cell)
+        assert abs(cost - _textbook_cost(spec, grid.cost, start, goal_cell)) <= 1e-9
+    grid.add_sensed(rng.uniform((5.0, 5.0), (20.0, 15.0), size=(60, 2)))
+    for start in (start_cell, second):
+        cost = _assert_same_search(graphs, grid.cost, start, goal_cell)
+        assert abs(cost - _textbook_cost(spec, grid.cost, start, goal_cell)) <= 1e-9
+    _assert_same_search(graphs, grid.cost, start_cell, goal_cell, bound=cost + 1.0)
+
+
+@pytest.mark.parametrize("backend", ["numpy", pytest.param("numba", marks=needs_numba)])
+def test_planner_backends_give_the_same_plan(backend: str) -> None:
+    rng = np.random.default_rng(8)
+    grid = OccupancyGrid(PAPER, _corner_to_corner_map(rng, 40), 0.2)
+    reference = AStarPlanner(grid, backend="numpy").plan(np.array([1.0, 1.0]),
+                                                          np.array([24.0, 19.0]))
+    result = AStarPlanner(grid, backend=backend).plan(np.array([1.0, 1.0]),
+                                                       np.array([24.0, 19.0]))
+    assert result.cells == reference.cells
+    assert abs(result.cost - reference.cost) <= 1e-9
+    np.testing.assert_allclose(result.waypoints, reference.waypoints, rtol=0.0, atol=1e-12)
+
+
+@needs_numba
+def test_backends_agree_that_a_goal_is_unreachable() -> None:
+    angles = np.linspace(0.0, 2.0 * math.pi, 24, endpoint=False)
+    ring = np.column_stack((20.0 + 1.5 * np.cos(angles), 15.0 + 1.5 * np.sin(angles),
+                            np.full(24, 0.5)))
+    grid = OccupancyGrid(PAPER, ring, 0.2)
+    inside, outside = PAPER.flat_of(np.array([20.0, 15.0])), PAPER.flat_of(np.array([3.0, 3.0]))
+    graphs = _both(PAPER, grid.known_cost)
+    for start, goal in ((outside, inside), (inside, outside)):
+        assert math.isinf(_assert_same_search(graphs, grid.cost, start, goal))
+    grid.add_sensed(np.array([[10.0, 10.0]]))  # the reduced search: the same answer
+    for start, goal in ((outside, inside), (inside, outside)):
+        assert math.isinf(_assert_same_search(graphs, grid.cost, start, goal))
+    for backend in ("numpy", "numba"):
+        result = AStarPlanner(grid, backend=backend).plan(np.array([3.0, 3.0]),
+                                                          np.array([20.0, 15.0]))
+        assert not result.found and result.reason == "unreachable"
+
+
+@needs_numba
+def test_backends_agree_when_start_is_goal() -> None:
+    grid = OccupancyGrid(PAPER, np.array([[10.0, 10.0, 1.0]]), 0.2)
+    cell = PAPER.flat_of(np.array([5.0, 5.0]))
+    graphs = _both(PAPER, grid.known_cost)
+    assert _assert_same_search(graphs, grid.cost, cell, cell) == 0.0
+    grid.add_sensed(np.array([[6.0, 6.0]]))
+    assert _assert_same_search(graphs, grid.cost, cell, cell) == 0.0
+    for graph in graphs:
+        assert graph.search(cell, cell).cells == [cell]
+    for backend in ("numpy", "numba"):
+        result = AStarPlanner(grid, backend=backend).plan(np.array([5.0, 5.0]),
+                                                          np.array([5.0, 5.0]))
+        assert result.found and result.cost == 0.0 and result.cells == [cell]
+
+
+def test_the_backend_is_validated() -> None:
+    grid = OccupancyGrid(PAPER, np.empty((0, 3)), 0.2)
+    with pytest.raises(ValueError, match="backend: expected one of 'auto', 'numba', 'numpy', "
+                                         "got 'cuda'"):
+        AStarPlanner(grid, backend="cuda")
+    assert AStarPlanner(grid, backend="numpy").backend == "numpy"
+    assert resolve_backend("auto") == ("numba" if astar.numba_available() else "numpy")
+
+
+def test_without_numba_auto_is_numpy_and_numba_is_a_clear_error(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(astar, "numba_available", lambda: False)
+    assert resolve_backend("auto") == "numpy"
+    with pytest.raises(ImportError, match=r"pip install 'iapf-gym\[fast\]'"):
+        resolve_backend("numba")
 
 
 @pytest.mark.parametrize("map_seed", range(5))
