@@ -5,14 +5,19 @@ A* on the paper map
     cells, the cost map of :mod:`agents.planners.occupancy`), start and goal across
     the map (both diagonals, 1 m from the corners). Each plan is timed on a fresh grid whose
     search graph and heuristic are *not* built yet (what the first plan of an episode costs):
-    ``astar_ms_median``; the same plan again on the prepared grid (what a replan costs when
-    the map has not changed) gives ``astar_warm_ms_median``. The reference,
-    ``textbook_astar_ms_median``, is a plain heapq-and-dict A* over every cell with the same
-    moves, costs (eq. 12 weighted by the cost map) and heuristic (eq. 13),
-    :func:`textbook_astar`, run on the same grids; ``ratio`` is textbook / project (cold).
-    Every plan's cost is checked equal to the reference's (``costs_equal``). Each plan runs
-    ``repeats`` times and keeps its fastest time (on a shared machine, the others hold pauses
-    while another process had the core); the figures are medians over the plans.
+    ``astar_ms_median``, with the planner's default backend (``astar_backend``: numba where
+    installed); the same plan again on the prepared grid (what a replan costs when the map has
+    not changed) gives ``astar_warm_ms_median``, and the pure numpy/scipy backend's first plan
+    ``astar_numpy_ms_median``. The reference, ``textbook_astar_ms_median``, is a plain
+    heapq-and-dict A* over every cell with the same moves, costs (eq. 12 weighted by the cost
+    map) and heuristic (eq. 13), :func:`textbook_astar`, run on the same grids; ``ratio`` is
+    textbook / ours (first plan), ``ratio_numpy`` textbook / the numpy backend. Every plan's
+    cost is checked equal to the reference's to 1e-9 (``costs_equal``) and its cells equal to
+    the numpy backend's (``paths_equal``). Numba compiles its kernels on the first call (or
+    loads them from its cache): one warm-up plan runs before anything is timed, and its time,
+    ``astar_first_call_s``, is in no median. Each plan runs ``repeats`` times and keeps its
+    fastest time (on a shared machine, the others hold pauses while another process had the
+    core); the figures are medians over the plans.
 
 IAPF per control step
     The IAPF policy's wall time per ``predict`` over whole episodes (map updates and replans
@@ -39,7 +44,7 @@ import gymnasium as gym
 import numpy as np
 
 import iapf_gym  # noqa: F401  (registers the envs)
-from agents.planners.astar import AStarPlanner
+from agents.planners.astar import AStarPlanner, resolve_backend, warm_up
 from agents.planners.dwa import DWAPolicy
 from agents.planners.iapf import IAPFPolicy
 from agents.planners.occupancy import GridSpec, OccupancyGrid
@@ -121,13 +126,21 @@ def _paper_maps(seeds: Sequence[int]) -> list[tuple[np.ndarray, tuple[float, flo
 
 
 def bench_astar(map_seeds: Sequence[int] = range(5), repeats: int = 3,
-                resolution: float = 0.1) -> dict[str, float | int | bool]:
+                resolution: float = 0.1, backend: str = "auto"
+                ) -> dict[str, float | int | bool | str]:
     """A* timings on paper maps (see the module docstring): each plan is timed ``repeats``
-    times and keeps its fastest time; the figures are medians over the plans."""
+    times and keeps its fastest time; the figures are medians over the plans.
+
+    :param backend: the backend timed as ours (:func:`agents.planners.astar.resolve_backend`);
+        the numpy backend is timed beside it either way.
+    """
     if repeats < 1:
         raise ValueError(f"repeats: expected at least 1, got {repeats}")
-    cold, warm, textbook = [], [], []
-    costs_equal = True
+    backend = resolve_backend(backend)
+    first_call_s = warm_up(backend)  # numba's compile (or cache load): in no median
+    warm_up("numpy")
+    cold, warm, numpy_cold, textbook = [], [], [], []
+    costs_equal = paths_equal = True
     expansions = []
     for known, size, robot_radius in _paper_maps(map_seeds):
         spec = GridSpec(size, resolution)
@@ -137,16 +150,21 @@ def bench_astar(map_seeds: Sequence[int] = range(5), repeats: int = 3,
                  ((corner, height - corner), (width - corner, corner))]
         for start, goal in pairs:
             start_point, goal_point = np.array(start), np.array(goal)
-            cold_runs, warm_runs, textbook_runs = [], [], []
+            cold_runs, warm_runs, numpy_runs, textbook_runs = [], [], [], []
             for _ in range(repeats):
                 grid = OccupancyGrid(spec, known, robot_radius)
-                planner = AStarPlanner(grid)
+                planner = AStarPlanner(grid, backend=backend)
                 began = time.perf_counter_ns()
                 result = planner.plan(start_point, goal_point)
                 cold_runs.append((time.perf_counter_ns() - began) * 1e-6)
                 began = time.perf_counter_ns()
                 planner.plan(start_point, goal_point)
                 warm_runs.append((time.perf_counter_ns() - began) * 1e-6)
+                numpy_planner = AStarPlanner(OccupancyGrid(spec, known, robot_radius),
+                                             backend="numpy")
+                began = time.perf_counter_ns()
+                numpy_result = numpy_planner.plan(start_point, goal_point)
+                numpy_runs.append((time.perf_counter_ns() - began) * 1e-6)
                 factors = grid.cost_grid()
                 stride = spec.padded_columns
                 cells = [((cell // stride) - 1, (cell % stride) - 1)
@@ -156,20 +174,29 @@ def bench_astar(map_seeds: Sequence[int] = range(5), repeats: int = 3,
                                               resolution, factors)
                 textbook_runs.append((time.perf_counter_ns() - began) * 1e-6)
                 costs_equal &= abs(reference - result.cost) <= 1e-9
+                costs_equal &= abs(reference - numpy_result.cost) <= 1e-9
+                paths_equal &= result.cells == numpy_result.cells
             cold.append(min(cold_runs))
             warm.append(min(warm_runs))
+            numpy_cold.append(min(numpy_runs))
             textbook.append(min(textbook_runs))
             expansions.append(result.expansions)
     astar_ms = float(np.median(cold))
+    numpy_ms = float(np.median(numpy_cold))
     textbook_ms = float(np.median(textbook))
     return {
+        "astar_backend": backend,
+        "astar_first_call_s": first_call_s,
         "astar_ms_median": astar_ms,
         "astar_warm_ms_median": float(np.median(warm)),
+        "astar_numpy_ms_median": numpy_ms,
         "textbook_astar_ms_median": textbook_ms,
         "ratio": textbook_ms / astar_ms,
+        "ratio_numpy": textbook_ms / numpy_ms,
         "astar_expansions_median": float(np.median(expansions)),
         "astar_plans": len(cold),
         "costs_equal": bool(costs_equal),
+        "paths_equal": bool(paths_equal),
     }
 
 
@@ -265,7 +292,7 @@ def _suite_key(env_id: str) -> str:
 def run_planner_bench(map_seeds: Sequence[int] = range(5), repeats: int = 3,
                       iapf_env_ids: Sequence[str] = DEFAULT_IAPF_ENV_IDS,
                       iapf_seeds: Sequence[int] = range(5), iapf_repeats: int = 3
-                      ) -> dict[str, float | int | bool]:
+                      ) -> dict[str, float | int | bool | str]:
     """Every planner figure of ``iapf-nav bench planners`` in one dict (module docstring).
 
     :param map_seeds: IAPF-Nav-v0 seeds whose maps the A* timings use (2 plans each).

@@ -4,10 +4,14 @@ from __future__ import annotations
 
 import math
 
-from agents.bench.planners import run_planner_bench
+import pytest
 
-REQUIRED = ("astar_ms_median", "textbook_astar_ms_median", "ratio", "iapf_step_ms_median",
-            "iapf_step_ms_p99", "dwa_step_ms_median", "dwa_step_ms_p99")
+from agents.bench.planners import bench_astar, run_planner_bench
+from agents.planners.astar import numba_available
+
+REQUIRED = ("astar_ms_median", "astar_numpy_ms_median", "textbook_astar_ms_median", "ratio",
+            "ratio_numpy", "astar_first_call_s", "iapf_step_ms_median", "iapf_step_ms_p99",
+            "dwa_step_ms_median", "dwa_step_ms_p99")
 
 
 def test_bench_reports_every_figure() -> None:
@@ -16,7 +20,22 @@ def test_bench_reports_every_figure() -> None:
     for key in REQUIRED:
         assert isinstance(result[key], float) and math.isfinite(result[key]) and result[key] > 0
     assert result["costs_equal"] is True
+    assert result["paths_equal"] is True
+    assert result["astar_backend"] == ("numba" if numba_available() else "numpy")
     assert result["ratio"] == result["textbook_astar_ms_median"] / result["astar_ms_median"]
+    assert result["ratio_numpy"] == (result["textbook_astar_ms_median"]
+                                     / result["astar_numpy_ms_median"])
     assert result["astar_plans"] == 2
     assert result["iapf_paper_successes"] == 1
     assert result["dwa_paper_successes"] == 1
+
+
+def test_bench_astar_can_time_the_numpy_backend_as_ours() -> None:
+    result = bench_astar(map_seeds=[1], repeats=1, backend="numpy")
+    assert result["astar_backend"] == "numpy"
+    assert result["costs_equal"] is True and result["paths_equal"] is True
+
+
+def test_bench_astar_rejects_an_unknown_backend() -> None:
+    with pytest.raises(ValueError, match="backend: expected one of"):
+        bench_astar(map_seeds=[0], repeats=1, backend="fortran")
