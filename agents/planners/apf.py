@@ -242,7 +242,7 @@ def unexplained_nearest(episode: EpisodeInfo, perception: Perception,
     hit = ranges < episode.lidar_max_range * (1.0 - 1e-6)
     if not hit.any():
         return np.empty((0, 2))
-    points = perception.position[None, :] + ranges[:, None] * episode.beam_directions
+    points = perception.position[None, :] + ranges[:, None] * perception.beam_directions
     hit &= ~explained_by_map(episode, points, tolerance)
     if not hit.any():
         return np.empty((0, 2))

@@ -307,7 +307,7 @@ class APFRandomWalkPolicy(APFPolicy):
             raise RuntimeError("expected reset(info) before predict, got no episode")
         ranges = perception.ranges
         hit = ranges < episode.lidar_max_range * (1.0 - 1e-6)
-        points = perception.position[None, :] + ranges[hit, None] * episode.beam_directions[hit]
+        points = perception.position[None, :] + ranges[hit, None] * perception.beam_directions[hit]
         known = episode.known_obstacles
         centres = np.vstack((points, known[:, :2]))
         radii = np.concatenate((np.zeros(len(points)), known[:, 2])) + episode.robot_radius

@@ -100,6 +100,13 @@ import numpy as np
 
 from agents.planners.global_layer import GlobalLayerParams, GlobalStep, LayeredPolicy
 from agents.planners.policy import Perception
+from agents.planners.unicycle import (
+    DriveCommand,
+    DWAUnicycleChoice,
+    DWAUnicycleParams,
+    dwa_unicycle_choose,
+    velocity_window,
+)
 
 DEFAULT_ACCELERATION = 2.0  # a [m/s^2]
 DEFAULT_HORIZON = 1.5  # [s]
@@ -364,20 +371,30 @@ def dwa_choose(position: np.ndarray, velocity: np.ndarray, target: np.ndarray,
 class DWAPolicy(LayeredPolicy):
     """A* + DWA: the global layer shared with IAPF and the local planner above.
 
+    With a differential-drive robot (``info["kinematics"] == "diff"``) the local planner is
+    the original DWA in ``(v, w)``, :func:`agents.planners.unicycle.dwa_unicycle_choose`, its
+    window from the published acceleration limits.
+
     :param params: the local planner's parameters; ``DWAParams()`` by default.
     :param layer_params: the global layer's; ``GlobalLayerParams()`` (IAPF's) by default.
+    :param diff_params: the diff-drive DWA's; ``DWAUnicycleParams()`` by default.
     """
 
     def __init__(self, params: DWAParams | None = None,
-                 layer_params: GlobalLayerParams | None = None) -> None:
+                 layer_params: GlobalLayerParams | None = None,
+                 diff_params: DWAUnicycleParams | None = None) -> None:
         super().__init__(layer_params)
         self.params = DWAParams() if params is None else params
-        self.last_choice: DWAChoice | None = None
+        self.diff_params = DWAUnicycleParams() if diff_params is None else diff_params
+        self.last_choice: DWAChoice | DWAUnicycleChoice | None = None
 
-    def _local_command(self, perception: Perception, step: GlobalStep) -> np.ndarray:
+    def _local_command(self, perception: Perception, step: GlobalStep
+                       ) -> np.ndarray | DriveCommand:
         episode = self.episode
         if episode is None:
             raise RuntimeError("expected reset(info) before predict, got no episode")
+        if episode.drive_limits is not None:
+            return self._diff_command(perception, step)
         if step.target is None:  # no path: brake within the window
             self.last_choice = None
             return dynamic_window(perception.velocity, episode.max_speed,
@@ -389,3 +406,24 @@ class DWAPolicy(LayeredPolicy):
                             episode.robot_radius, episode.max_speed, episode.dt, self.params)
         self.last_choice = choice
         return choice.velocity
+
+    def _diff_command(self, perception: Perception, step: GlobalStep) -> DriveCommand:
+        """The diff-drive DWA's ``(v, w)``; braking in the window while there is no path."""
+        episode = self.episode
+        if episode is None or episode.drive_limits is None:
+            raise RuntimeError("expected a diff episode, got none")
+        limits = episode.drive_limits
+        if step.target is None:
+            self.last_choice = None
+            v_low, v_high, w_low, w_high = velocity_window(perception.speed,
+                                                           perception.turn_rate, limits,
+                                                           episode.dt)
+            return DriveCommand(min(max(0.0, v_low), v_high), min(max(0.0, w_low), w_high))
+        hit = perception.ranges < episode.lidar_max_range * (1.0 - 1e-6)
+        moving = hit & step.unexplained
+        choice = dwa_unicycle_choose(perception.position, perception.heading, perception.speed,
+                                     perception.turn_rate, step.target,
+                                     step.points[hit & ~moving], step.points[moving],
+                                     episode.robot_radius, limits, episode.dt, self.diff_params)
+        self.last_choice = choice
+        return choice.command

@@ -74,6 +74,7 @@ from agents.planners.following import PathFollower, PathWatch
 from agents.planners.mapping import LidarMapper
 from agents.planners.occupancy import DEFAULT_RESOLUTION, CostModel, GridSpec, OccupancyGrid
 from agents.planners.policy import EpisodeInfo, Perception, PlanRecord, ScriptedPolicy, timed_ms
+from agents.planners.unicycle import DriveCommand
 
 
 @dataclass(frozen=True)
@@ -273,12 +274,15 @@ class GlobalLayer:
         return False
 
     # -- step ---------------------------------------------------------------------------------
-    def update(self, position: np.ndarray, ranges: np.ndarray, step: int) -> GlobalStep:
+    def update(self, position: np.ndarray, ranges: np.ndarray, step: int,
+               directions: np.ndarray | None = None, heading: float = 0.0) -> GlobalStep:
         """Fold one scan into the map, replan if needed, return the lookahead point.
 
         :param position: robot centre [m].
         :param ranges: (n,) lidar ranges [m] (the maximum where a beam has no return).
         :param step: index of this control step in the episode (0 at the first update).
+        :param directions: (n, 2) this scan's world-frame beam directions (the episode's when
+            ``None``); ``heading``: their turn from ``lidar_angles`` [rad] (diff drive).
         """
         episode, grid, mapper = self.episode, self.grid, self.mapper
         if episode is None or grid is None or mapper is None:
@@ -286,11 +290,12 @@ class GlobalLayer:
         self._step = step
         if self.status == "stopped":
             empty = np.empty(0, dtype=np.intp)
-            hit_points = position[None, :] + ranges[:, None] * episode.beam_directions
+            beams = episode.beam_directions if directions is None else directions
+            hit_points = position[None, :] + ranges[:, None] * beams
             return GlobalStep(None, math.inf, hit_points, np.zeros(len(ranges), dtype=bool),
                               empty)
         p = self.params
-        points, unexplained, new_cells = mapper.update(position, ranges)
+        points, unexplained, new_cells = mapper.update(position, ranges, directions, heading)
         steps_since_plan = step - self._last_plan_step
         dt = episode.dt
 
@@ -432,11 +437,14 @@ class LayeredPolicy(ScriptedPolicy):
     def _on_reset(self, episode: EpisodeInfo) -> None:
         self.layer.reset(episode)
 
-    def _act(self, perception: Perception) -> np.ndarray:
-        step = self.layer.update(perception.position, perception.ranges, self.step_count)
+    def _act(self, perception: Perception) -> np.ndarray | DriveCommand:
+        step = self.layer.update(perception.position, perception.ranges, self.step_count,
+                                 perception.beam_directions, perception.heading)
         self._sync()
         return self._local_command(perception, step)
 
-    def _local_command(self, perception: Perception, step: GlobalStep) -> np.ndarray:
-        """Velocity command [m/s] of the local planner (subclasses)."""
+    def _local_command(self, perception: Perception, step: GlobalStep
+                       ) -> np.ndarray | DriveCommand:
+        """Velocity command [m/s] of the local planner, or (diff) its ``(v, w)``
+        (subclasses)."""
         raise NotImplementedError(f"{type(self).__name__}: expected a _local_command override")

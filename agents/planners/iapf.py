@@ -93,6 +93,7 @@ from agents.planners.global_layer import GlobalLayerParams, GlobalStep, LayeredP
 from agents.planners.occupancy import DEFAULT_RESOLUTION, CostModel
 from agents.planners.policy import EpisodeInfo, Perception
 from agents.planners.tracking import ObjectTracker, TrackedObject
+from agents.planners.unicycle import DriveCommand, arc_guard
 
 
 @dataclass(frozen=True)
@@ -141,6 +142,9 @@ class IAPFParams:
     :param safety_time: time constant of the safety filter [s].
     :param safety_range: obstacles within this clearance enter the safety filter [m].
     :param goal_radius: radius of the GNRON scaling around the goal [m].
+    :param guard_obstacle_speed: differential drive only: the speed [m/s] at which the (v, w)
+        safety filter (:func:`guard_drive`) lets a return the known map does not explain
+        come toward the robot along the path it would brake on.
     """
 
     resolution: float = DEFAULT_RESOLUTION  # [m]
@@ -174,6 +178,7 @@ class IAPFParams:
     safety_time: float = 0.25  # [s]: two and a half control steps
     safety_range: float = 1.0  # [m]
     goal_radius: float = 1.0  # [m]
+    guard_obstacle_speed: float = 0.5  # [m/s]: the dynamic suite's fastest mover
 
     def __post_init__(self) -> None:
         for name in ("resolution", "lookahead", "attraction_gain", "map_repulsion_gain",
@@ -431,6 +436,27 @@ def filter_command(episode: EpisodeInfo, known: np.ndarray, position: np.ndarray
     return safety_filter(command, normals, bounds, episode.max_speed)
 
 
+def guard_drive(episode: EpisodeInfo, perception: Perception, drive: DriveCommand,
+                points: np.ndarray, unexplained: np.ndarray, margin: float,
+                obstacle_speed: float) -> DriveCommand:
+    """The safety filter in ``(v, w)`` (:func:`agents.planners.unicycle.arc_guard`) against
+    this scan's returns (``points``, the hit point of every beam; those ``unexplained`` by the
+    known map grown by ``obstacle_speed`` [m/s] along the rollout: they may move), the known
+    circles and the walls."""
+    limits = episode.drive_limits
+    if limits is None:
+        raise RuntimeError("guard_drive: expected a diff episode, got a holonomic one")
+    hit = perception.ranges < episode.lidar_max_range * (1.0 - 1e-6)
+    returns = points[hit]
+    known = episode.known_obstacles
+    circles = np.vstack((np.column_stack((returns, np.zeros(len(returns)))), known))
+    growth = np.concatenate((np.where(unexplained[hit], obstacle_speed, 0.0),
+                             np.zeros(len(known))))
+    return arc_guard(perception.position, perception.heading, drive, perception.speed,
+                     perception.turn_rate, circles, episode.world_size, episode.robot_radius,
+                     limits, episode.dt, margin, growth)
+
+
 class IAPFPolicy(LayeredPolicy):
     """The hybrid of section 4 (see the module docstring): the global layer of
     :mod:`agents.planners.global_layer` and the local potential field of eqs. (5)-(10).
@@ -446,6 +472,7 @@ class IAPFPolicy(LayeredPolicy):
         self._known = np.empty((0, 3))
         self._scan_points = np.empty((0, 2))
         self._ranges = np.empty(0)
+        self._directions = np.empty((0, 2))
         self._step_share = 1.0
 
     def _on_reset(self, episode: EpisodeInfo) -> None:
@@ -467,7 +494,8 @@ class IAPFPolicy(LayeredPolicy):
         return [] if self.tracker is None else self.tracker.objects
 
     # -- step ---------------------------------------------------------------------------------
-    def _local_command(self, perception: Perception, step: GlobalStep) -> np.ndarray:
+    def _local_command(self, perception: Perception, step: GlobalStep
+                       ) -> np.ndarray | DriveCommand:
         episode, tracker = self.episode, self.tracker
         if episode is None or tracker is None:
             raise RuntimeError("expected reset(info) before predict, got no episode")
@@ -475,11 +503,19 @@ class IAPFPolicy(LayeredPolicy):
                                  step.unexplained)
         self._scan_points = step.points
         self._ranges = perception.ranges
+        self._directions = perception.beam_directions
         self._attraction_point = step.target
         force = self.local_force(perception.position, step.target, objects)
         command = speed_mapping(force, episode.max_speed)
-        return self.filtered(perception.position, command, step.points, step.unexplained,
-                             objects)
+        command = self.filtered(perception.position, command, step.points, step.unexplained,
+                                objects)
+        if not episode.is_diff:
+            return command
+        # diff drive: the filtered velocity through the controller, then the arc it will
+        # drive checked against the scan, the known map and the walls
+        drive = self.drive_of(command, perception)
+        return guard_drive(episode, perception, drive, step.points, step.unexplained,
+                           self.params.safety_clearance, self.params.guard_obstacle_speed)
 
     def local_force(self, position: np.ndarray, target: np.ndarray | None,
                     objects: list[TrackedObject]) -> np.ndarray:
@@ -575,7 +611,7 @@ class IAPFPolicy(LayeredPolicy):
         if episode is None or len(ranges) == 0:
             return 1.0
         nx, ny = float(obj.direction[0]), float(obj.direction[1])
-        directions = episode.beam_directions
+        directions = self._directions
         right = int(np.argmax(directions @ np.array((ny, -nx))))
         left = int(np.argmax(directions @ np.array((-ny, nx))))
         return 1.0 if ranges[right] >= ranges[left] else -1.0

@@ -97,6 +97,7 @@ class LidarMapper:
         # the cells whose evidence reached ``confirm_evidence`` in the last scan
         self.newly_confirmed = np.empty(0, dtype=np.intp)
         self._first_angle = float(angles[0]) if count else 0.0
+        self._heading = 0.0  # the turn of this scan's beams from ``lidar_angles`` [rad]
         # evenly spread beams (the env's) let each sensed cell find its beam by its bearing
         self._uniform = count > 1 and bool(np.allclose(
             np.angle(np.exp(1j * (angles - angles[0] - self._spacing * np.arange(count)))),
@@ -131,16 +132,24 @@ class LidarMapper:
         rows = np.minimum(np.maximum(scaled[:, 1], 0), raster.rows - 1)
         return self._explained[rows * raster.columns + columns]
 
-    def update(self, position: np.ndarray, ranges: np.ndarray
+    def update(self, position: np.ndarray, ranges: np.ndarray,
+               directions: np.ndarray | None = None, heading: float = 0.0
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Fold one scan into the grid: take evidence from the marked cells the beams see
         through, add evidence to the cells of the returns the map does not explain.
 
+        :param directions: (n, 2) world-frame beam directions of this scan
+            (:attr:`agents.planners.policy.Perception.beam_directions`); the episode's when
+            ``None``.
+        :param heading: the angle [rad] by which the beams are turned from the episode's
+            ``lidar_angles`` (a diff robot's heading; 0 for holonomic).
         :returns: (hit point of every beam (n, 2) [m], mask of the unexplained returns (n,),
             padded flat indices of the newly marked cells).
         """
         episode, grid = self.episode, self.grid
-        directions = episode.beam_directions
+        if directions is None:
+            directions = episode.beam_directions
+        self._heading = heading
         hit = ranges < episode.lidar_max_range * (1.0 - 1e-6)
         points = position[None, :] + ranges[:, None] * directions
         unexplained = hit & ~self.explained(points)
@@ -261,7 +270,8 @@ class LidarMapper:
         confirmed = evidence >= self.confirm_evidence
         x, y = relative[:, 0], relative[:, 1]
         distance = np.hypot(x, y)
-        offset = (np.arctan2(y, x) - self._first_angle) * (1.0 / self._spacing)
+        first = self._first_angle + self._heading if self._heading else self._first_angle
+        offset = (np.arctan2(y, x) - first) * (1.0 / self._spacing)
         beam = np.rint(offset)
         across = np.abs(offset - beam) * (self._spacing * distance)
         beam = beam.astype(np.intp) % len(ranges)

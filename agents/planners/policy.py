@@ -52,6 +52,18 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from agents.planners.following import PathFollower
+from agents.planners.unicycle import (
+    DriveCommand,
+    DriveLimits,
+    PursuitParams,
+    RegulatedPurePursuit,
+    UnicycleController,
+    drive_action,
+    free_distance_ahead,
+)
+
+KINEMATICS = ("holonomic", "diff")
+DRIVE_MARGIN = 0.05  # [m]: the diff controller stops this far short of a return ahead
 
 _REQUIRED_INFO_KEYS = ("start", "goal", "world_size", "robot_radius", "goal_tolerance",
                        "known_obstacles", "lidar_angles", "lidar_max_range", "max_speed", "dt")
@@ -100,7 +112,12 @@ class EpisodeInfo:
     :param max_speed: speed of a unit action [m/s].
     :param dt: control step [s].
     :param goal_tolerance: success radius around the goal [m].
-    :param beam_directions: (n, 2) unit vectors of the beams.
+    :param beam_directions: (n, 2) unit vectors of the beams (world frame for holonomic; for
+        diff the robot-frame ones: :class:`Perception` has this step's world-frame ones).
+    :param kinematics: ``"holonomic"`` or ``"diff"`` (``info["kinematics"]``; a missing key is
+        holonomic).
+    :param drive_limits: the diff robot's limits (``info["drive_limits"]``), ``None`` for
+        holonomic.
     """
 
     start: np.ndarray
@@ -114,6 +131,8 @@ class EpisodeInfo:
     dt: float
     goal_tolerance: float
     beam_directions: np.ndarray
+    kinematics: str = "holonomic"
+    drive_limits: DriveLimits | None = None
 
     @classmethod
     def from_info(cls, info: Mapping[str, Any]) -> EpisodeInfo:
@@ -132,6 +151,15 @@ class EpisodeInfo:
         if known.ndim != 2 or known.shape[1] != 3:
             raise ValueError(f"info['known_obstacles']: expected shape (K, 3), got {known.shape}")
         angles = _vector(info, "lidar_angles")
+        kinematics = info.get("kinematics", "holonomic")
+        if kinematics not in KINEMATICS:
+            raise ValueError(f"info['kinematics']: expected one of {KINEMATICS}, got "
+                             f"{kinematics!r}")
+        limits = None
+        if kinematics == "diff":
+            if "drive_limits" not in info:
+                raise KeyError("info: expected 'drive_limits' with kinematics 'diff', got none")
+            limits = DriveLimits.from_mapping(info["drive_limits"])
         return cls(start=_vector(info, "start", 2), goal=_vector(info, "goal", 2),
                    world_size=_vector(info, "world_size", 2),
                    robot_radius=_positive(info, "robot_radius"), known_obstacles=known.copy(),
@@ -139,12 +167,18 @@ class EpisodeInfo:
                    lidar_max_range=_positive(info, "lidar_max_range"),
                    max_speed=_positive(info, "max_speed"),
                    dt=_positive(info, "dt"), goal_tolerance=_positive(info, "goal_tolerance"),
-                   beam_directions=np.column_stack((np.cos(angles), np.sin(angles))))
+                   beam_directions=np.column_stack((np.cos(angles), np.sin(angles))),
+                   kinematics=kinematics, drive_limits=limits)
+
+    @property
+    def is_diff(self) -> bool:
+        """Whether the robot is differential drive."""
+        return self.kinematics == "diff"
 
     @property
     def observation_size(self) -> int:
-        """Expected observation length: 4 + number of beams."""
-        return 4 + len(self.lidar_angles)
+        """Expected observation length: 4 + number of beams (holonomic), 6 + beams (diff)."""
+        return (6 if self.kinematics == "diff" else 4) + len(self.lidar_angles)
 
 
 @dataclass(frozen=True)
@@ -152,17 +186,29 @@ class Perception:
     """One observation decoded into SI units.
 
     :param position: robot centre [m].
-    :param velocity: [m/s].
+    :param velocity: world-frame velocity [m/s].
     :param ranges: lidar ranges [m], ``lidar_max_range`` where a beam has no return.
+    :param beam_directions: (n, 2) world-frame unit vectors of the beams at this step (the
+        episode's fixed ones for holonomic).
+    :param heading: [rad] (diff; 0.0 for holonomic, where nothing uses it).
+    :param speed: forward speed v [m/s] (diff; 0.0 for holonomic).
+    :param turn_rate: w [rad/s] (diff; 0.0 for holonomic).
     """
 
     position: np.ndarray
     velocity: np.ndarray
     ranges: np.ndarray
+    beam_directions: np.ndarray
+    heading: float = 0.0
+    speed: float = 0.0
+    turn_rate: float = 0.0
 
 
 def decode_observation(episode: EpisodeInfo, observation: np.ndarray) -> Perception:
-    """Invert the observation layout (see the module docstring).
+    """Invert the observation layout (see the module docstring; the diff layout is
+    ``6 + n``: goal offset in the robot frame over the world's diagonal, ``v / max_forward``,
+    ``w / max_turn``, ``cos`` and ``sin`` of the heading, ranges of beams at robot-frame
+    angles ``lidar_angles``).
 
     :raises ValueError: for a wrong shape, or NaN or inf anywhere in the observation.
     """
@@ -174,10 +220,34 @@ def decode_observation(episode: EpisodeInfo, observation: np.ndarray) -> Percept
         bad = np.flatnonzero(~np.isfinite(obs))
         raise ValueError(f"observation: expected finite numbers, got {obs[bad[0]]} at index "
                          f"{int(bad[0])} ({bad.size} non-finite entries)")
+    if episode.kinematics == "diff":
+        return _decode_diff(episode, obs)
     position = episode.goal - obs[0:2] * episode.world_size
     velocity = obs[2:4] * episode.max_speed
     ranges = obs[4:] * episode.lidar_max_range
-    return Perception(position, velocity, ranges)
+    return Perception(position, velocity, ranges, episode.beam_directions)
+
+
+def _decode_diff(episode: EpisodeInfo, obs: np.ndarray) -> Perception:
+    """The diff layout (:func:`decode_observation`)."""
+    limits = episode.drive_limits
+    if limits is None:
+        raise RuntimeError("expected drive_limits for a diff episode, got none")
+    heading = math.atan2(float(obs[5]), float(obs[4]))
+    cos_h, sin_h = math.cos(heading), math.sin(heading)
+    diagonal = math.hypot(float(episode.world_size[0]), float(episode.world_size[1]))
+    ahead, left = float(obs[0]) * diagonal, float(obs[1]) * diagonal
+    position = episode.goal - np.array((cos_h * ahead - sin_h * left,
+                                        sin_h * ahead + cos_h * left))
+    speed = float(obs[2]) * limits.max_forward_speed
+    turn_rate = float(obs[3]) * limits.max_turn_rate
+    velocity = np.array((speed * cos_h, speed * sin_h))
+    ranges = obs[6:] * episode.lidar_max_range
+    # the robot-frame beams turned by the heading
+    local = episode.beam_directions
+    directions = np.column_stack((local[:, 0] * cos_h - local[:, 1] * sin_h,
+                                  local[:, 0] * sin_h + local[:, 1] * cos_h))
+    return Perception(position, velocity, ranges, directions, heading, speed, turn_rate)
 
 
 def explained_by_map(episode: EpisodeInfo, points: np.ndarray, tolerance: float
@@ -223,17 +293,31 @@ class PlanRecord:
 
 class ScriptedPolicy:
     """Base class of the scripted policies: decodes observations, holds the episode, maps a
-    velocity command [m/s] to an action. Subclasses implement ``_on_reset`` and ``_act``."""
+    velocity command [m/s] to an action. Subclasses implement ``_on_reset`` and ``_act``.
+
+    Differential drive (``episode.kinematics == "diff"``, read from the reset ``info``): ``_act``
+    may return a world-frame velocity [m/s], which :class:`agents.planners.unicycle.
+    UnicycleController` turns into ``(v, w)`` (how APF, IAPF and APF-RW drive the robot), or a
+    :class:`agents.planners.unicycle.DriveCommand` of its own (A*'s pure pursuit, DWA); the
+    action is then ``(a_v, a_w)`` in units of the limits
+    (:func:`agents.planners.unicycle.drive_action`).
+    """
 
     def __init__(self) -> None:
         self.episode: EpisodeInfo | None = None
         self.step_count = 0
         self.status = "idle"
         self.failure_reason: str | None = None
+        self.controller: UnicycleController | None = None
+        self.last_drive: DriveCommand | None = None
 
     def reset(self, info: Mapping[str, Any]) -> None:
         """Episode-start hook: read the map and the episode's constants from ``info``."""
         self.episode = EpisodeInfo.from_info(info)
+        limits = self.episode.drive_limits
+        self.controller = (UnicycleController(limits, self.episode.dt) if limits is not None
+                           else None)
+        self.last_drive = None
         self.step_count = 0
         self.status = "running"
         self.failure_reason = None
@@ -254,8 +338,31 @@ class ScriptedPolicy:
         perception = decode_observation(self.episode, obs)
         command = self._act(perception)
         self.step_count += 1
-        action = self.action_of(command)
+        if self.controller is None:
+            action = self.action_of(command)
+        else:
+            drive = self.drive_of(command, perception)
+            self.last_drive = drive
+            action = drive_action(drive, self.controller.limits)
         return (action[None, :] if batched else action), state
+
+    def drive_of(self, command: np.ndarray | DriveCommand, perception: Perception
+                 ) -> DriveCommand:
+        """A diff robot's ``(v, w)``: ``command`` itself if it is one, else the controller's
+        for the world-frame velocity ``command`` [m/s]."""
+        if isinstance(command, DriveCommand):
+            return command
+        if self.controller is None:
+            raise RuntimeError("drive_of: expected a diff episode, got a holonomic one")
+        episode = self.episode
+        if episode is None:
+            raise RuntimeError("drive_of: expected reset(info) first, got no episode")
+        # robot-frame beams: a speed it can stop from before what lies straight ahead
+        free = free_distance_ahead(perception.ranges, episode.beam_directions,
+                                   episode.lidar_max_range, episode.robot_radius,
+                                   DRIVE_MARGIN)
+        return self.controller.command(command, perception.heading, perception.speed,
+                                       perception.turn_rate, free)
 
     def action_of(self, command: np.ndarray) -> np.ndarray:
         """Velocity command [m/s] to action: divided by max speed, clipped to [-1, 1] (a
@@ -278,8 +385,9 @@ class ScriptedPolicy:
         """Take the episode's map (subclasses)."""
         raise NotImplementedError(f"{type(self).__name__}: expected an _on_reset override")
 
-    def _act(self, perception: Perception) -> np.ndarray:
-        """Velocity command [m/s] for one decoded observation (subclasses)."""
+    def _act(self, perception: Perception) -> np.ndarray | DriveCommand:
+        """Velocity command [m/s] for one decoded observation, or (diff) a ``(v, w)``
+        :class:`agents.planners.unicycle.DriveCommand` (subclasses)."""
         raise NotImplementedError(f"{type(self).__name__}: expected an _act override")
 
 
@@ -287,11 +395,13 @@ class PlanningPolicy(ScriptedPolicy):
     """Base of the policies that follow a global path: keeps the path, its follower and the plan
     history."""
 
-    def __init__(self) -> None:
+    def __init__(self, pursuit_params: PursuitParams | None = None) -> None:
         super().__init__()
         self.path: np.ndarray | None = None
         self.plans: list[PlanRecord] = []
         self.follower: PathFollower | None = None
+        self.pursuit_params = pursuit_params or PursuitParams()
+        self.tracker: RegulatedPurePursuit | None = None
 
     @property
     def replans(self) -> list[PlanRecord]:
@@ -302,7 +412,24 @@ class PlanningPolicy(ScriptedPolicy):
         self.path = None
         self.plans = []
         self.follower = None
+        self.tracker = None
         super().reset(info)
+
+    def pursue(self, perception: Perception) -> DriveCommand:
+        """Diff drive: regulated pure pursuit of the path
+        (:class:`agents.planners.unicycle.RegulatedPurePursuit`), slowed near what the known
+        map holds (walls and known obstacles); a stop without a path."""
+        episode = self.episode
+        if episode is None or episode.drive_limits is None:
+            raise RuntimeError("pursue: expected a diff episode, got none")
+        if self.tracker is None:
+            self.tracker = RegulatedPurePursuit(episode.drive_limits, episode.dt,
+                                                self.pursuit_params)
+        if self.follower is None:
+            return self.tracker.stop(perception.speed, perception.turn_rate)
+        return self.tracker.command(self.follower, perception.position, perception.heading,
+                                    perception.speed, perception.turn_rate,
+                                    known_clearance(episode, perception.position))
 
     def adopt_plan(self, found: bool, reason: str, waypoints: np.ndarray,
                    position: np.ndarray, trigger: str, elapsed_ms: float) -> None:
@@ -315,6 +442,18 @@ class PlanningPolicy(ScriptedPolicy):
         else:
             self.path = None
             self.follower = None
+
+
+def known_clearance(episode: EpisodeInfo, position: np.ndarray) -> float:
+    """The robot's surface to the nearest wall or known obstacle [m]."""
+    x, y = float(position[0]), float(position[1])
+    width, height = float(episode.world_size[0]), float(episode.world_size[1])
+    nearest = min(x, width - x, y, height - y)
+    known = episode.known_obstacles
+    if len(known):
+        gaps = np.hypot(known[:, 0] - x, known[:, 1] - y) - known[:, 2]
+        nearest = min(nearest, float(gaps.min()))
+    return nearest - episode.robot_radius
 
 
 def timed_ms(start_ns: int) -> float:

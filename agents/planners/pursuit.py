@@ -19,6 +19,7 @@ import numpy as np
 from agents.planners.global_layer import GlobalLayerParams, GlobalStep, LayeredPolicy
 from agents.planners.policy import EpisodeInfo, Perception
 from agents.planners.safety import SafetyShield, ShieldParams
+from agents.planners.unicycle import DriveCommand
 
 __all__ = ["PURSUIT_CLIP", "PursuitPolicy"]
 
@@ -44,7 +45,8 @@ class PursuitPolicy(LayeredPolicy):
         if self.shield is not None:
             self.shield.reset(episode)
 
-    def _local_command(self, perception: Perception, step: GlobalStep) -> np.ndarray:
+    def _local_command(self, perception: Perception, step: GlobalStep
+                       ) -> np.ndarray | DriveCommand:
         episode = self.episode
         if episode is None:
             raise RuntimeError("expected reset(info) before predict, got no episode")
@@ -56,4 +58,7 @@ class PursuitPolicy(LayeredPolicy):
             command = (offset / norm if norm > 1.0 else offset) * episode.max_speed
         if self.shield is not None:
             command = self.shield.apply(perception.position, command, step, perception.ranges)
+            if episode.is_diff:  # and the (v, w) it turns into, on the arc it will drive
+                return self.shield.apply_drive(perception, self.drive_of(command, perception),
+                                               step)
         return command

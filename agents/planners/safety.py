@@ -12,6 +12,13 @@ Reinforcement Learning via Shielding"), here with the control barrier function o
 The shield sees what IAPF sees: the episode's public ``info`` (walls, known obstacles, the
 robot's radius and speed) and, each step, the position, the ranges and the global layer's
 classification of the returns (:class:`agents.planners.global_layer.GlobalStep`).
+
+Differential drive: :meth:`SafetyShield.apply_drive` works in ``(v, w)``. A command cannot move
+the robot along any velocity it likes, so the filter checks the path it will drive instead:
+the command held for one control step and then braking at both acceleration limits
+(:func:`agents.planners.unicycle.arc_guard`) against the scan's returns, the known circles and
+the walls; where that path comes within ``clearance`` of something, it brakes, or brakes and
+turns, within the dynamic window instead.
 """
 
 from __future__ import annotations
@@ -22,9 +29,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.planners.global_layer import GlobalStep
-from agents.planners.iapf import IAPFParams, filter_command
-from agents.planners.policy import EpisodeInfo
+from agents.planners.iapf import IAPFParams, filter_command, guard_drive
+from agents.planners.policy import EpisodeInfo, Perception
 from agents.planners.tracking import ObjectTracker
+from agents.planners.unicycle import DriveCommand
 
 __all__ = ["SafetyShield", "ShieldParams"]
 
@@ -88,3 +96,14 @@ class SafetyShield:
         return filter_command(self.episode, self.episode.known_obstacles, position,
                               np.asarray(command, dtype=np.float64), step.points,
                               step.unexplained, objects, p.clearance, p.time, p.range)
+
+    def apply_drive(self, perception: Perception, command: DriveCommand, step: GlobalStep
+                    ) -> DriveCommand:
+        """Diff drive: the admissible ``(v, w)`` nearest to ``command`` (module docstring).
+
+        :raises RuntimeError: before the first :meth:`reset`, or for a holonomic episode.
+        """
+        if self.episode is None:
+            raise RuntimeError("apply_drive: expected reset(episode) first, got no episode")
+        return guard_drive(self.episode, perception, command, step.points, step.unexplained,
+                           self.params.clearance, _IAPF.guard_obstacle_speed)

@@ -1,0 +1,270 @@
+"""The differential-drive pieces without the env: the controller, regulated pure pursuit, the
+diff-drive DWA and the (v, w) safety filter, driven on an exact unicycle model with the env's
+rate limits."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from agents.planners.following import PathFollower
+from agents.planners.unicycle import (
+    DriveCommand,
+    DriveLimits,
+    DWAUnicycleParams,
+    RegulatedPurePursuit,
+    UnicycleController,
+    arc_guard,
+    arc_rollout,
+    braking_rollout,
+    drive_action,
+    dwa_unicycle_choose,
+    stopping_turn_rate,
+    unicycle_window,
+    velocity_window,
+    wrap_angle,
+)
+
+LIMITS = DriveLimits()
+DT = 0.1
+TOLERANCE = 1e-9
+
+
+def unicycle_step(pose: np.ndarray, applied: np.ndarray, command: DriveCommand,
+                  limits: DriveLimits = LIMITS, dt: float = DT
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The env's drive as the interface states it: clip to the limits, rate-limit around the
+    applied (v, w), then move along the exact arc for one step."""
+    v = min(max(command.speed, -limits.max_reverse_speed), limits.max_forward_speed)
+    w = min(max(command.turn_rate, -limits.max_turn_rate), limits.max_turn_rate)
+    v = min(max(v, applied[0] - limits.max_linear_accel * dt),
+            applied[0] + limits.max_linear_accel * dt)
+    w = min(max(w, applied[1] - limits.max_angular_accel * dt),
+            applied[1] + limits.max_angular_accel * dt)
+    positions, headings = arc_rollout(float(pose[0]), float(pose[1]), float(pose[2]),
+                                      np.array([[v, w]]), np.array([dt]))
+    return (np.array((positions[0, 0, 0], positions[0, 0, 1], headings[0, 0])),
+            np.array((v, w)))
+
+
+def in_window(command: DriveCommand, applied: np.ndarray) -> bool:
+    v_low, v_high, w_low, w_high = velocity_window(float(applied[0]), float(applied[1]),
+                                                   LIMITS, DT)
+    return (v_low - TOLERANCE <= command.speed <= v_high + TOLERANCE
+            and w_low - TOLERANCE <= command.turn_rate <= w_high + TOLERANCE)
+
+
+# -- limits, window, action ---------------------------------------------------------------------
+def test_limits_refuse_unknown_keys_and_bad_values() -> None:
+    with pytest.raises(ValueError, match="unknown"):
+        DriveLimits.from_mapping({"max_forward_speed": 1.0, "max_speed": 2.0})
+    with pytest.raises(ValueError, match="max_turn_rate: expected a positive"):
+        DriveLimits(max_turn_rate=0.0)
+    limits = DriveLimits.from_mapping({"max_forward_speed": 0.5, "max_angular_accel": 2.0})
+    assert limits.max_forward_speed == 0.5 and limits.max_turn_rate == 1.5
+
+
+def test_drive_action_is_the_command_over_the_limits() -> None:
+    assert np.allclose(drive_action(DriveCommand(0.5, -0.75), LIMITS), [0.5, -0.5])
+    assert np.allclose(drive_action(DriveCommand(-0.15, 0.0), LIMITS), [-0.5, 0.0])
+    assert np.allclose(drive_action(DriveCommand(3.0, 9.0), LIMITS), [1.0, 1.0])
+    assert np.allclose(drive_action(DriveCommand(math.nan, 1.0), LIMITS), [0.0, 0.0])
+
+
+def test_the_window_is_one_step_of_acceleration_inside_the_limits() -> None:
+    assert velocity_window(0.0, 0.0, LIMITS, DT) == pytest.approx((-0.1, 0.1, -0.3, 0.3))
+    assert velocity_window(0.95, 1.4, LIMITS, DT) == pytest.approx((0.85, 1.0, 1.1, 1.5))
+
+
+def test_stopping_turn_rate_brakes_within_the_error_exactly() -> None:
+    for error in (0.01, 0.3, 1.0, 2.5):
+        rate = stopping_turn_rate(error, LIMITS.max_angular_accel, DT)
+        turned, w = 0.0, rate
+        while w > 0.0:
+            turned += w * DT
+            w -= LIMITS.max_angular_accel * DT
+        assert turned <= error + 1e-9
+        assert turned >= error - rate * DT - 1e-9  # the bound is not loose by a whole step
+
+
+# -- the controller -----------------------------------------------------------------------------
+def test_the_controller_never_leaves_the_window_or_the_limits() -> None:
+    controller = UnicycleController(LIMITS, DT)
+    rng = np.random.default_rng(0)
+    for _ in range(2000):
+        applied = np.array((rng.uniform(-0.3, 1.0), rng.uniform(-1.5, 1.5)))
+        force = rng.normal(size=2) * rng.choice((0.01, 1.0, 5.0))
+        command = controller.command(force, rng.uniform(-math.pi, math.pi), applied[0],
+                                     applied[1])
+        assert in_window(command, applied)
+        assert -LIMITS.max_reverse_speed <= command.speed <= LIMITS.max_forward_speed
+        assert abs(command.turn_rate) <= LIMITS.max_turn_rate
+
+
+@pytest.mark.parametrize("angle", [0.4, 1.2, -0.8, -2.0])
+def test_the_controller_turns_toward_the_force(angle: float) -> None:
+    controller = UnicycleController(LIMITS, DT)
+    command = controller.command(np.array((math.cos(angle), math.sin(angle))), 0.0, 0.5, 0.0)
+    assert command.turn_rate * angle > 0.0
+    # slower as the force points away: v <= |f| cos(e), never reverse
+    assert 0.0 <= command.speed <= max(0.0, math.cos(angle)) + 1e-9 or \
+        command.speed == pytest.approx(0.4)  # the window's floor from 0.5 m/s
+
+
+def test_a_force_behind_turns_in_place_without_dithering() -> None:
+    controller = UnicycleController(LIMITS, DT)
+    pose, applied = np.zeros(3), np.zeros(2)
+    force = np.array((-1.0, 1e-6))  # straight behind, a hair to the left
+    signs = []
+    while abs(wrap_angle(math.pi - float(pose[2]))) > math.pi / 2:
+        command = controller.command(force, float(pose[2]), applied[0], applied[1])
+        assert command.speed == 0.0  # while the force is behind: no way forward
+        pose, applied = unicycle_step(pose, applied, command)
+        signs.append(math.copysign(1.0, command.turn_rate) if command.turn_rate else 0.0)
+        assert len(signs) < 20
+    assert np.hypot(pose[0], pose[1]) < 1e-12  # turned in place
+    assert len({s for s in signs if s}) == 1  # one sense throughout
+
+
+@pytest.mark.parametrize("target", [0.5, math.pi / 2, -2.5])
+def test_the_controller_brakes_the_turn_without_overshoot(target: float) -> None:
+    controller = UnicycleController(LIMITS, DT)
+    pose, applied = np.zeros(3), np.zeros(2)
+    force = 1e-2 * np.array((math.cos(target), math.sin(target)))  # v ~ 0: a pure turn
+    errors = []
+    for _ in range(60):
+        command = controller.command(force, float(pose[2]), applied[0], applied[1])
+        assert in_window(command, applied)
+        pose, applied = unicycle_step(pose, applied, command)
+        errors.append(wrap_angle(target - float(pose[2])))
+    errors_array = np.array(errors)
+    # never past the target: the error keeps its sign (up to a rounding hair)
+    assert np.all(errors_array * math.copysign(1.0, target) >= -1e-3)
+    assert abs(errors_array[-1]) < 1e-3
+    assert abs(applied[1]) < 1e-6
+
+
+def test_the_controller_drives_along_a_force_at_full_speed() -> None:
+    controller = UnicycleController(LIMITS, DT)
+    pose, applied = np.zeros(3), np.zeros(2)
+    for _ in range(15):
+        pose, applied = unicycle_step(pose, applied, controller.command(
+            np.array((1.0, 0.0)), float(pose[2]), applied[0], applied[1]))
+    assert applied[0] == pytest.approx(1.0) and abs(applied[1]) < 1e-12
+    assert abs(pose[1]) < 1e-12
+
+
+# -- regulated pure pursuit -----------------------------------------------------------------------
+def _track(path: np.ndarray, pose: np.ndarray, steps: int) -> tuple[np.ndarray, list[float]]:
+    tracker = RegulatedPurePursuit(LIMITS, DT)
+    follower = PathFollower(path)
+    applied = np.zeros(2)
+    poses = [pose.copy()]
+    for _ in range(steps):
+        command = tracker.command(follower, pose[:2], float(pose[2]), applied[0], applied[1])
+        assert in_window(command, applied)
+        pose, applied = unicycle_step(pose, applied, command)
+        poses.append(pose.copy())
+        if np.hypot(*(pose[:2] - path[-1])) < 0.1:
+            break
+    trail = np.array(poses)
+    return trail, [_distance_to_path(point, path) for point in trail[:, :2]]
+
+
+def _distance_to_path(point: np.ndarray, path: np.ndarray) -> float:
+    best = math.inf
+    for a, b in itertools.pairwise(path):
+        t = np.clip(np.dot(point - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+        best = min(best, float(np.hypot(*(point - (a + t * (b - a))))))
+    return best
+
+
+def test_pure_pursuit_follows_a_straight_path_from_an_offset_start() -> None:
+    path = np.array([[0.0, 0.0], [8.0, 0.0]])
+    trail, errors = _track(path, np.array((0.0, 0.3, 0.0)), 200)
+    assert np.hypot(*(trail[-1, :2] - path[-1])) < 0.1
+    assert max(errors) <= 0.3 + 1e-9 and max(errors[40:]) < 0.05
+
+
+def test_pure_pursuit_takes_an_l_corner_within_tolerance() -> None:
+    path = np.array([[0.0, 0.0], [5.0, 0.0], [5.0, 5.0]])
+    trail, errors = _track(path, np.array((0.0, 0.0, 0.0)), 300)
+    assert np.hypot(*(trail[-1, :2] - path[-1])) < 0.1
+    assert max(errors) < 0.25
+
+
+def test_pure_pursuit_turns_in_place_when_the_path_is_behind() -> None:
+    path = np.array([[0.0, 0.0], [-5.0, 0.0]])
+    tracker = RegulatedPurePursuit(LIMITS, DT)
+    command = tracker.command(PathFollower(path), np.zeros(2), 0.0, 0.0, 0.0)
+    assert command.speed == 0.0 and abs(command.turn_rate) > 0.0
+
+
+def test_pure_pursuit_slows_near_obstacles() -> None:
+    path = np.array([[0.0, 0.0], [8.0, 0.0]])
+    tracker = RegulatedPurePursuit(LIMITS, DT)
+    free = tracker.command(PathFollower(path), np.zeros(2), 0.0, 0.6, 0.0)
+    near = tracker.command(PathFollower(path), np.zeros(2), 0.0, 0.6, 0.0, clearance=0.1)
+    assert near.speed < free.speed
+
+
+# -- DWA in (v, w) --------------------------------------------------------------------------------
+def test_the_dwa_window_respects_the_limits() -> None:
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        applied = np.array((rng.uniform(0.0, 1.0), rng.uniform(-1.5, 1.5)))
+        candidates = unicycle_window(applied[0], applied[1], LIMITS, DT, 7, 15)
+        for v, w in candidates:
+            assert in_window(DriveCommand(float(v), float(w)), applied)
+            assert v >= 0.0
+
+
+def test_dwa_picks_only_admissible_velocities_in_front_of_a_wall() -> None:
+    # a wall of returns 0.9 m ahead across the robot's way, the target beyond it
+    wall = np.column_stack((np.full(41, 1.1), np.linspace(-2.0, 2.0, 41)))
+    params = DWAUnicycleParams(obstacle_speed=0.0)
+    pose, applied = np.zeros(3), np.array((1.0, 0.0))
+    for _ in range(30):
+        choice = dwa_unicycle_choose(pose[:2], float(pose[2]), applied[0], applied[1],
+                                     np.array((5.0, 0.0)), wall - pose[None, :2] * 0.0,
+                                     np.empty((0, 2)), 0.2, LIMITS, DT, params)
+        assert in_window(choice.command, applied)
+        if choice.admissible.any():
+            assert choice.admissible[choice.index]
+            speed = choice.command.speed
+            assert choice.distance[choice.index] >= speed * DT + speed ** 2 / 2.0 - 1e-9
+        pose, applied = unicycle_step(pose, applied, choice.command)
+    # it never reached the wall's surface
+    assert pose[0] < 1.1 - 0.2
+
+
+def test_dwa_heads_for_the_target_in_the_open() -> None:
+    choice = dwa_unicycle_choose(np.zeros(2), 0.0, 0.5, 0.0, np.array((2.0, 2.0)),
+                                 np.empty((0, 2)), np.empty((0, 2)), 0.2, LIMITS, DT,
+                                 DWAUnicycleParams())
+    assert choice.command.turn_rate > 0.0 and choice.command.speed > 0.0
+
+
+# -- the (v, w) safety filter ---------------------------------------------------------------------
+def test_arc_guard_passes_a_safe_command_and_brakes_before_a_wall() -> None:
+    circles = np.column_stack((np.full(21, 1.5), np.linspace(-1.0, 1.0, 21), np.zeros(21)))
+    far = arc_guard(np.zeros(2), 0.0, DriveCommand(1.0, 0.0), 1.0, 0.0, circles[:, :] + [
+        [5.0, 0.0, 0.0]], None, 0.2, LIMITS, DT)
+    assert far == DriveCommand(1.0, 0.0)
+    pose, applied = np.zeros(3), np.array((1.0, 0.0))
+    for _ in range(40):
+        command = arc_guard(pose[:2], float(pose[2]), DriveCommand(1.0, 0.0), applied[0],
+                            applied[1], circles, None, 0.2, LIMITS, DT)
+        assert in_window(command, applied)
+        pose, applied = unicycle_step(pose, applied, command)
+        gap = float(np.min(np.hypot(circles[:, 0] - pose[0], circles[:, 1] - pose[1]))) - 0.2
+        assert gap >= 0.03 - 0.02  # the margin, give or take the rollout's sampling
+
+
+def test_braking_rollout_stops_within_the_braking_distance() -> None:
+    paths = braking_rollout(0.0, 0.0, 0.0, np.array([[1.0, 0.0]]), LIMITS, DT)
+    assert paths[0, -1, 0] == pytest.approx(1.0 * DT + 0.5, abs=0.03)
+    assert abs(paths[0, -1, 1]) < 1e-12
