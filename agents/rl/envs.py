@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import functools
 import importlib
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -30,7 +30,7 @@ from agents.rl.shaping import ProximityPenalty
 from agents.rl.vec import NativeVecEnv, VecProximityPenalty
 from iapf_gym.vector import IAPFNavVectorEnv
 
-__all__ = ["VEC_ENV_KINDS", "EnvSpec", "make_vec_env"]
+__all__ = ["VEC_ENV_KINDS", "EnvSpec", "is_diff", "lidar_start", "make_vec_env"]
 
 
 VEC_ENV_KINDS = ("native", "dummy", "subproc")
@@ -60,7 +60,9 @@ def _env_factory(env_id: str, config: PPOConfig | None = None,
             collision=config.collision_weight))
         if config.proximity_weight > 0:
             env = ProximityPenalty(env, config.proximity_weight, config.proximity_margin,
-                                   config.robot_radius, config.lidar_scale)
+                                   config.robot_radius, config.lidar_scale,
+                                   lidar_start(env.observation_space.shape[0],
+                                               env.unwrapped.lidar.config.n_beams))
         if config.guided:
             env = GuidedObservation(env, guide_params, config.residual,
                                     ShieldParams() if config.shield else None)
@@ -128,6 +130,20 @@ def make_vec_env(env_id: EnvSpec, n_envs: int, seed: int, vec_env: str = "native
     return VecMonitor(venv)
 
 
+def is_diff(env_ids: Iterable[str]) -> bool:
+    """Whether the first of ``env_ids`` runs the differential-drive robot (its registered
+    ``kinematics`` kwarg, as the ``-Diff`` ids have; a mixture shares one robot)."""
+    for env_id in env_ids:
+        return gym.spec(env_id).kwargs.get("kinematics") == "diff"
+    return False
+
+
+def lidar_start(observation_size: int, n_beams: int) -> int:
+    """The observation entry where the lidar begins: after the 4 entries of the holonomic
+    robot's observation, or the 6 of the differential-drive robot's (its heading as cos, sin)."""
+    return int(observation_size) - int(n_beams)
+
+
 def _native_vec_env(env_ids: Sequence[str], config: PPOConfig | None) -> VecEnv:
     """One native vector env (``SAME_STEP``, stable-baselines3's autoreset) with env ``i`` on
     ``env_ids[i]``'s scenario source; every id must be an IAPF-Nav id with the same
@@ -154,5 +170,7 @@ def _native_vec_env(env_ids: Sequence[str], config: PPOConfig | None) -> VecEnv:
     venv: VecEnv = NativeVecEnv(vector)
     if config is not None and config.proximity_weight > 0:
         venv = VecProximityPenalty(venv, config.proximity_weight, config.proximity_margin,
-                                   config.robot_radius, config.lidar_scale)
+                                   config.robot_radius, config.lidar_scale,
+                                   lidar_start(vector.single_observation_space.shape[0],
+                                               vector.lidar.config.n_beams))
     return venv

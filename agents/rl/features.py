@@ -10,6 +10,7 @@ This module imports torch and stable-baselines3; import it lazily (the ``rl`` ex
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import gymnasium as gym
@@ -31,6 +32,9 @@ class GoalFeatures(BaseFeaturesExtractor):
     :param observation_space: the env's ``Box`` of shape ``(4 + n_beams,)``, or ``k`` of them
         stacked (``frame_size``).
     :param world_size: [m] width and height the offset was divided by.
+    :param diagonal: the offset is in the robot's frame over the world's diagonal (the
+        differential-drive robot's observation, :mod:`iapf_gym.kinematics`): both entries are
+        scaled by ``hypot(*world_size)``.
     :param frame_size: entries of one frame when ``k`` observations are stacked oldest first
         (:mod:`agents.rl.memory`): the goal offset is read from the newest frame. ``None``: one
         frame (the models saved before frame stacking).
@@ -38,7 +42,7 @@ class GoalFeatures(BaseFeaturesExtractor):
 
     def __init__(self, observation_space: gym.spaces.Box,
                  world_size: Sequence[float] = (25.0, 20.0),
-                 frame_size: int | None = None) -> None:
+                 frame_size: int | None = None, diagonal: bool = False) -> None:
         shape = observation_space.shape
         if shape is None or len(shape) != 1 or shape[0] < 4:
             raise ValueError(f"observation_space: expected a 1-D Box with at least 4 entries "
@@ -49,7 +53,10 @@ class GoalFeatures(BaseFeaturesExtractor):
                              f"{frame_size!r}")
         super().__init__(observation_space, features_dim=int(shape[0]) + 3)
         self.start = int(shape[0]) - size  # the newest frame's first entry
-        self.register_buffer("scale", torch.as_tensor(tuple(world_size), dtype=torch.float32))
+        scale = tuple(world_size)
+        if diagonal:
+            scale = (math.hypot(*scale),) * 2
+        self.register_buffer("scale", torch.as_tensor(scale, dtype=torch.float32))
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
         offset = observations[:, self.start:self.start + 2] * self.scale

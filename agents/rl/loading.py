@@ -20,8 +20,15 @@ from stable_baselines3 import PPO
 
 from agents.rl.memory import EpisodeRunner, PolicyMeta, read_policy_meta, single_observation
 
-__all__ = ["MAX_DATA_BYTES", "MAX_ZIP_BYTES", "PPOPolicy", "check_model_fits",
-           "env_observation_size", "load_ppo"]
+__all__ = [
+    "MAX_DATA_BYTES",
+    "MAX_ZIP_BYTES",
+    "PPOPolicy",
+    "check_env_fits",
+    "check_model_fits",
+    "env_observation_size",
+    "load_ppo",
+]
 
 #: the most a model zip may inflate to in all, and its ``data`` member (stable-baselines3's
 #: JSON of the model's settings, read whole by ``PPO.load``): the shipped models are under
@@ -83,13 +90,15 @@ def _check_sizes(model_path: Path) -> None:
                              f"(refused unread)")
 
 
-def env_observation_size() -> int:
+def env_observation_size(kinematics: str = "holonomic") -> int:
     """Entries of one IAPF-Nav observation as the harness's envs give it: the 4 of the goal
-    offset and velocity plus the default lidar's beams (36)."""
-    from iapf_gym.episode import OBSERVATION_HEAD
+    offset and velocity (6 with the differential-drive robot's heading) plus the default
+    lidar's beams (36, or 38 for ``kinematics="diff"``)."""
+    from iapf_gym.episode import DIFF_OBSERVATION_HEAD, OBSERVATION_HEAD
     from iapf_gym.sensors import LidarConfig
 
-    return OBSERVATION_HEAD + LidarConfig().n_beams
+    head = DIFF_OBSERVATION_HEAD if kinematics == "diff" else OBSERVATION_HEAD
+    return head + LidarConfig().n_beams
 
 
 def check_model_fits(model: Any, path: str | Path, meta: PolicyMeta, guided: bool = False,
@@ -115,11 +124,13 @@ def check_model_fits(model: Any, path: str | Path, meta: PolicyMeta, guided: boo
             raise ValueError(f"{spec}:{model_path}: expected a plain PPO model, got a "
                              f"ppo-guided model (zip member {GUIDE_MEMBER}): use "
                              f"ppo-guided:{model_path}")
-    size = env_observation_size() + (GUIDE_SIZE if guided else 0)
-    expected = (size * meta.frame_stack,)
+    sizes = [env_observation_size(robot) + (GUIDE_SIZE if guided else 0)
+             for robot in ("holonomic", "diff")]
     shape = tuple(getattr(getattr(model, "observation_space", None), "shape", None) or ())
-    if shape != expected:
-        what = f"{size} entries" + (" (the env's and the guide's)" if guided else "")
+    if shape not in [(size * meta.frame_stack,) for size in sizes]:
+        size, expected = sizes[0], (sizes[0] * meta.frame_stack,)
+        what = (f"{size} entries, or {sizes[1]} for the differential-drive robot"
+                + (" (the env's and the guide's)" if guided else ""))
         stack = (f" x the frame stack of {meta.frame_stack} its iapf_policy.json records"
                  if meta.frame_stack > 1 else "")
         raise ValueError(f"{model_path}: expected a model of IAPF-Nav's observation ({what}"
@@ -130,6 +141,28 @@ def check_model_fits(model: Any, path: str | Path, meta: PolicyMeta, guided: boo
         raise ValueError(f"{model_path}: expected a model of IAPF-Nav's action (shape (2,)), "
                          f"got a model of action space {getattr(model, 'action_space', None)}")
 
+
+
+def check_env_fits(model: Any, meta: PolicyMeta, info: Mapping[str, Any],
+                   extra: int = 0) -> None:
+    """At an episode's start: the env's observation (its robot's layout and beams, from the
+    reset ``info``) is the one the model was trained on (``extra``: entries appended to it,
+    the guide's).
+
+    :raises ValueError: naming both sizes and the env's robot."""
+    from iapf_gym.episode import DIFF_OBSERVATION_HEAD, OBSERVATION_HEAD
+
+    shape = getattr(getattr(model, "observation_space", None), "shape", None)
+    if not shape or "lidar_angles" not in info:
+        return
+    kinematics = str(info.get("kinematics", "holonomic"))
+    head = DIFF_OBSERVATION_HEAD if kinematics == "diff" else OBSERVATION_HEAD
+    size = head + len(info["lidar_angles"]) + extra
+    if int(shape[0]) != size * meta.frame_stack:
+        raise ValueError(f"model: expected an env whose observation has the model's "
+                         f"{int(shape[0]) // meta.frame_stack - extra} entries, got the "
+                         f"{kinematics} robot's {size - extra} ({len(info['lidar_angles'])} "
+                         f"beams); a model drives only the robot it was trained on")
 
 
 class PPOPolicy:
@@ -157,7 +190,11 @@ class PPOPolicy:
 
     def reset(self, info: Mapping[str, Any]) -> None:
         """Episode start: the memory is cleared (``predict`` before the first ``reset``
-        raises, as for every policy)."""
+        raises, as for every policy).
+
+        :raises ValueError: for an env whose observation is not the model's (a model of the
+            differential-drive robot on the holonomic one, or another lidar)."""
+        check_env_fits(self.model, self.meta, info)
         self._reset_called = True
         self._runner.clear()
 

@@ -21,9 +21,12 @@ __all__ = ["build_model"]
 
 
 def build_model(env: VecEnv, config: PPOConfig, seed: int,
-                tensorboard_log: str | None = None, verbose: int = 0) -> Any:
+                tensorboard_log: str | None = None, verbose: int = 0, diff: bool = False) -> Any:
     """A fresh PPO (or sb3-contrib ``RecurrentPPO``, ``config.algo``) on ``env`` with
-    ``config``; the env's training seeds are kept."""
+    ``config``; the env's training seeds are kept.
+
+    :param diff: the env runs the differential-drive robot, whose goal offset is in the robot's
+        frame over the world's diagonal (:class:`agents.rl.features.GoalFeatures`)."""
     torch.set_num_threads(config.torch_threads)
     activation = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[config.activation]
     policy_kwargs: dict[str, Any] = {
@@ -34,6 +37,8 @@ def build_model(env: VecEnv, config: PPOConfig, seed: int,
     if config.goal_features:
         policy_kwargs["features_extractor_class"] = GoalFeatures
         policy_kwargs["features_extractor_kwargs"] = {"world_size": list(config.world_size)}
+        if diff:
+            policy_kwargs["features_extractor_kwargs"]["diagonal"] = True
         if config.frame_stack > 1:  # the goal features of the newest frame
             policy_kwargs["features_extractor_kwargs"]["frame_size"] = int(
                 env.observation_space.shape[0]) // config.frame_stack

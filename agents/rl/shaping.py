@@ -20,23 +20,32 @@ class ProximityPenalty(gym.Wrapper):
     """Training-time shaping: subtract ``weight * (1 - clearance / margin)`` from the reward
     of every step that ends with the clearance under ``margin``.
 
-    The clearance is the nearest lidar range (``observation[4:] * lidar_scale`` [m]) minus
-    ``robot_radius``. The penalty is also reported as ``info["proximity_penalty"]``;
-    ``info["is_success"]`` and ``info["collision"]`` pass through unchanged.
+    The clearance is the nearest lidar range (``observation[lidar_start:] * lidar_scale`` [m])
+    minus ``robot_radius``; the lidar starts at entry 4 of the holonomic robot's observation
+    and at 6 of the differential-drive robot's. The penalty is also reported as
+    ``info["proximity_penalty"]``; ``info["is_success"]`` and ``info["collision"]`` pass
+    through unchanged.
     """
 
     def __init__(self, env: gym.Env, weight: float, margin: float = 0.3,
-                 robot_radius: float = 0.2, lidar_scale: float = 5.0) -> None:
+                 robot_radius: float = 0.2, lidar_scale: float = 5.0,
+                 lidar_start: int = 4) -> None:
         super().__init__(env)
         check_proximity_args("ProximityPenalty", weight, margin, lidar_scale)
         self.weight = float(weight)
         self.margin = float(margin)
         self.robot_radius = float(robot_radius)
         self.lidar_scale = float(lidar_scale)
+        if isinstance(lidar_start, bool) or not isinstance(lidar_start, int) \
+                or lidar_start < 0:
+            raise ValueError(f"ProximityPenalty: expected lidar_start a non-negative "
+                             f"integer, got {lidar_start!r}")
+        self.lidar_start = lidar_start
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         observation, reward, terminated, truncated, info = self.env.step(action)
-        penalty = float(proximity_penalty(float(np.min(observation[4:])), self.weight,
-                                          self.margin, self.robot_radius, self.lidar_scale))
+        nearest = float(np.min(observation[self.lidar_start:]))
+        penalty = float(proximity_penalty(nearest, self.weight, self.margin, self.robot_radius,
+                                          self.lidar_scale))
         info = {**info, "proximity_penalty": penalty}
         return observation, float(reward) - penalty, terminated, truncated, info

@@ -30,7 +30,7 @@ from agents.planners.global_layer import GlobalLayerParams
 from agents.planners.safety import ShieldParams
 from agents.rl.callbacks import CurriculumLog, HeldOutEval, SuccessRateCallback, WallClockLimit
 from agents.rl.config import PPOConfig, eval_seeds, mixture_label
-from agents.rl.envs import EnvSpec, _as_mixture, make_vec_env
+from agents.rl.envs import EnvSpec, _as_mixture, is_diff, make_vec_env
 from agents.rl.guided import check_guide_params, write_guide_meta
 from agents.rl.loading import _check_sizes
 from agents.rl.memory import PolicyMeta, read_policy_meta, write_policy_meta
@@ -158,7 +158,8 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000,
         callbacks.append(limit)
     start = time.perf_counter()
     try:
-        model = build_model(venv, config, seed, tensorboard_log, verbose)
+        model = build_model(venv, config, seed, tensorboard_log, verbose,
+                            diff=is_diff(name for name, _ in mixture))
         if init is not None:
             try:
                 model.set_parameters(str(init), exact_match=True, device="cpu")

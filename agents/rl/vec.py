@@ -190,13 +190,19 @@ class VecProximityPenalty(VecEnvWrapper):
     """
 
     def __init__(self, venv: VecEnv, weight: float, margin: float = 0.3,
-                 robot_radius: float = 0.2, lidar_scale: float = 5.0) -> None:
+                 robot_radius: float = 0.2, lidar_scale: float = 5.0,
+                 lidar_start: int = 4) -> None:
         super().__init__(venv)
         check_proximity_args("VecProximityPenalty", weight, margin, lidar_scale)
         self.weight = float(weight)
         self.margin = float(margin)
         self.robot_radius = float(robot_radius)
         self.lidar_scale = float(lidar_scale)
+        if isinstance(lidar_start, bool) or not isinstance(lidar_start, int) \
+                or lidar_start < 0:
+            raise ValueError(f"VecProximityPenalty: expected lidar_start a non-negative "
+                             f"integer, got {lidar_start!r}")
+        self.lidar_start = lidar_start
 
     def reset(self) -> VecEnvObs:
         return self.venv.reset()
@@ -208,7 +214,7 @@ class VecProximityPenalty(VecEnvWrapper):
             ended = np.array(observations, copy=True)
             for index in np.flatnonzero(dones):
                 ended[index] = infos[index]["terminal_observation"]
-        nearest = ended[:, 4:].min(axis=1).astype(np.float64)
+        nearest = ended[:, self.lidar_start:].min(axis=1).astype(np.float64)
         penalty = proximity_penalty(nearest, self.weight, self.margin, self.robot_radius,
                                     self.lidar_scale)
         for info, value in zip(infos, penalty.tolist(), strict=True):
