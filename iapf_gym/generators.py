@@ -25,13 +25,20 @@ name           world
                goals, steered by ORCA (:mod:`iapf_gym.crowd`); they do not see the robot
 ``crowd_sees_robot``  the same crowd, with ``crowd.sees_robot``: the movers avoid the robot too
 ``large``      100 m x 100 m with 400 obstacles of radius 0.3-0.7 m, start and goal 40-135 m apart
+``dense_crowd``  the crowd's sparse map and 40-60 movers (0.3-1.0 m/s) blind to the robot, half
+               ORCA crowd movers, half linear movers that reflect off the walls
+``crossing``   the crowd's sparse map and 8-12 linear movers (0.8-1.5 m/s) aimed across the
+               start-goal line, timed to cross it about when a 1 m/s robot passes
 =============  ==================================================================================
 
-The first four are the standard suites, the next five (``crowd_sees_robot`` aside) the hard
-ones (:data:`iapf_gym.HARD_ENV_IDS`). Proofs use :func:`is_solvable` with grids fine enough for
-each suite: ``narrow`` adds a 0.04 m grid, on which any passage of at least 0.5 m between
-surfaces is provably open for the 0.2 m robot (its free waist, 0.5 - 2 x (0.2 + 0.04 x
-sqrt(2) / 2) = 0.043 m, exceeds the cell, so a chain of free cells crosses it).
+The first four are the standard suites, the rest (``crowd_sees_robot`` aside) the hard ones
+(:data:`iapf_gym.HARD_ENV_IDS`; the last two are issue 21's crowd suites, which also keep every
+mover unable to reach the robot's start disk in its first second, :func:`movers_clear_of_start`,
+and begin with the crowd's draws, so a seed mostly gives the same static map, start and goal
+as ``crowd``: the crowd suites differ in their movers). Proofs use :func:`is_solvable` with
+grids fine enough for each suite: ``narrow`` adds a 0.04 m grid, on which any passage of at
+least 0.5 m between surfaces is provably open for the 0.2 m robot (its free waist, 0.5 - 2 x
+(0.2 + 0.04 x sqrt(2) / 2) = 0.043 m, exceeds the cell, so a chain of free cells crosses it).
 """
 
 from __future__ import annotations
@@ -739,7 +746,15 @@ def _spawn_gap(speed: float) -> float:
     return max(CROWD_SPAWN_GAP, speed * MOVER_START_HORIZON + 0.5)
 
 
-def dense_crowd(rng: np.random.Generator) -> Scenario:
+def _check_range(value: tuple[float, float], name: str) -> None:
+    low, high = value
+    if not (math.isfinite(low) and math.isfinite(high) and 0.0 < low <= high):
+        raise ValueError(f"{name}: expected a range (low, high) with 0 < low <= high, got "
+                         f"{tuple(value)}")
+
+
+def dense_crowd(rng: np.random.Generator, movers: tuple[int, int] = DENSE_MOVERS,
+                speed: tuple[float, float] = DENSE_SPEED) -> Scenario:
     """A sparse map and 40-60 movers blind to the robot: half ORCA crowd movers walking
     between goals (as in :func:`crowd`), half linear movers crossing the world in straight
     lines and reflecting off its walls, at 0.3-1.0 m/s.
@@ -749,7 +764,12 @@ def dense_crowd(rng: np.random.Generator) -> Scenario:
     non-cooperative agents) and give the uniform density and head-on encounters that ORCA's
     mutual avoidance thins out. The ORCA movers avoid the linear ones; the linear ones pass
     through the static obstacles, as in the ``dynamic`` suite.
+
+    :param movers: how many movers (inclusive range; the registered suite's by default).
+    :param speed: their speeds [m/s] (uniform range); a sweep changes these two only.
     """
+    _check_range(movers, "movers")
+    _check_range(speed, "speed")
 
     def attempt(rng: np.random.Generator) -> Scenario | None:
         static = _sparse(rng, int(rng.integers(CROWD_STATIC[0], CROWD_STATIC[1] + 1)))
@@ -760,15 +780,15 @@ def dense_crowd(rng: np.random.Generator) -> Scenario:
         pool = pool[_gaps(static, pool) >= border]
         legs = _legs_clear(pool, pool, static, CROWD_LEG_GAP)
         np.fill_diagonal(legs, False)
-        count = int(rng.integers(DENSE_MOVERS[0], DENSE_MOVERS[1] + 1))
+        count = int(rng.integers(movers[0], movers[1] + 1))
         walkers = round(count * DENSE_WALKER_SHARE)
         radii = rng.uniform(*CROWD_MOVER_RADIUS, count)
-        speeds = rng.uniform(*DENSE_SPEED, count)
+        speeds = rng.uniform(*speed, count)
         placed = np.empty((0, 3))  # movers so far: x, y, radius
-        movers: list[Obstacle] = []
+        drawn: list[Obstacle] = []
         goal_disk = np.array([[*goal, ROBOT_RADIUS + START_CLEARANCE]])
-        for number, (radius, speed) in enumerate(zip(radii, speeds, strict=True)):
-            start_disk = np.array([[*start, ROBOT_RADIUS + _spawn_gap(float(speed))]])
+        for number, (radius, pace) in enumerate(zip(radii, speeds, strict=True)):
+            start_disk = np.array([[*start, ROBOT_RADIUS + _spawn_gap(float(pace))]])
             if number < walkers:
                 candidates = pool
             else:
@@ -786,17 +806,17 @@ def dense_crowd(rng: np.random.Generator) -> Scenario:
                 if route is None:
                     return None
                 heading = pool[route[1]] - pool[here]
-                velocity = heading * (speed / max(float(np.hypot(*heading)), 1e-9))
+                velocity = heading * (pace / max(float(np.hypot(*heading)), 1e-9))
                 center = pool[here]
                 goals = tuple((float(x), float(y)) for x, y in pool[route[1:]])
             else:
                 center = candidates[free[0]]
                 angle = rng.uniform(0.0, 2.0 * math.pi)
-                velocity = speed * np.array((math.cos(angle), math.sin(angle)))
+                velocity = pace * np.array((math.cos(angle), math.sin(angle)))
                 goals = ()
             placed = np.concatenate((placed, [[center[0], center[1], radius]]))
-            movers.append(_mover(center, radius, velocity, goals))
-        scenario = _sized("dense_crowd", PAPER_SIZE, start, goal, _static(static) + movers,
+            drawn.append(_mover(center, radius, velocity, goals))
+        scenario = _sized("dense_crowd", PAPER_SIZE, start, goal, _static(static) + drawn,
                           crowd=CrowdParams(sees_robot=False))
         return scenario if movers_clear_of_start(scenario) else None
 
@@ -826,11 +846,18 @@ def _unfold(free: np.ndarray, velocity: np.ndarray, radius: float,
     return center, signed
 
 
-def crossing(rng: np.random.Generator) -> Scenario:
+def crossing(rng: np.random.Generator, movers: tuple[int, int] = CROSSING_MOVERS,
+             speed: tuple[float, float] = CROSSING_SPEED) -> Scenario:
     """A sparse map and 8-12 linear movers at 0.8-1.5 m/s, each aimed at a point of the
     start-goal line (20-80% of the way) at 45-135 degrees to it, timed to cross it within 2 s
     of when a robot driving the line at 1 m/s passes there; they reflect off the walls (so a
-    mover may bounce before its crossing) and pass through the static obstacles."""
+    mover may bounce before its crossing) and pass through the static obstacles.
+
+    :param movers: how many movers (inclusive range; the registered suite's by default).
+    :param speed: their speeds [m/s] (uniform range); a sweep changes these two only.
+    """
+    _check_range(movers, "movers")
+    _check_range(speed, "speed")
 
     def attempt(rng: np.random.Generator) -> Scenario | None:
         static = _sparse(rng, int(rng.integers(CROWD_STATIC[0], CROWD_STATIC[1] + 1)))
@@ -838,14 +865,14 @@ def crossing(rng: np.random.Generator) -> Scenario:
         line = goal - start
         length = float(np.hypot(*line))
         forward = line / length
-        count = int(rng.integers(CROSSING_MOVERS[0], CROSSING_MOVERS[1] + 1))
+        count = int(rng.integers(movers[0], movers[1] + 1))
         radii = rng.uniform(*CROWD_MOVER_RADIUS, count)
-        speeds = rng.uniform(*CROSSING_SPEED, count)
+        speeds = rng.uniform(*speed, count)
         placed = np.empty((0, 3))
-        movers: list[Obstacle] = []
+        drawn: list[Obstacle] = []
         goal_disk = np.array([[*goal, ROBOT_RADIUS + START_CLEARANCE]])
-        for radius, speed in zip(radii, speeds, strict=True):
-            start_disk = np.array([[*start, ROBOT_RADIUS + _spawn_gap(float(speed))]])
+        for radius, pace in zip(radii, speeds, strict=True):
+            start_disk = np.array([[*start, ROBOT_RADIUS + _spawn_gap(float(pace))]])
             for _ in range(CROSSING_TRIES):
                 fraction = rng.uniform(*CROSSING_AT)
                 angle = rng.uniform(*CROSSING_ANGLE) * rng.choice((-1.0, 1.0))
@@ -854,7 +881,7 @@ def crossing(rng: np.random.Generator) -> Scenario:
                                     forward[0] * math.sin(angle) + forward[1] * math.cos(angle)))
                 crossing_point = start + fraction * line
                 when = max(fraction * length / CROSSING_ROBOT_SPEED + timing, 0.0)
-                velocity = speed * heading
+                velocity = pace * heading
                 center, signed = _unfold(crossing_point - velocity * when, velocity, radius,
                                          PAPER_SIZE)
                 point = center[None, :]
@@ -865,8 +892,8 @@ def crossing(rng: np.random.Generator) -> Scenario:
             else:
                 return None
             placed = np.concatenate((placed, [[center[0], center[1], radius]]))
-            movers.append(_mover(center, radius, signed))
-        scenario = _sized("crossing", PAPER_SIZE, start, goal, _static(static) + movers)
+            drawn.append(_mover(center, radius, signed))
+        scenario = _sized("crossing", PAPER_SIZE, start, goal, _static(static) + drawn)
         return scenario if movers_clear_of_start(scenario) else None
 
     return _draw(rng, attempt)

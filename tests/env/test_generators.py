@@ -434,3 +434,22 @@ def test_crowd_suites_run_in_the_env() -> None:
             _, _, terminated, _, info = env.step(np.zeros(2, dtype=np.float32))
             assert not terminated and not info["collision"]
         env.close()
+
+
+def test_crowd_suites_take_the_sweeps_mover_count_and_speed() -> None:
+    from iapf_gym.generators import crossing, dense_crowd
+
+    sparse = dense_crowd(np.random.default_rng(0), movers=(12, 12), speed=(0.5, 0.5))
+    movers = [o for o in sparse.obstacles if o.moving]
+    assert len(movers) == 12 and sum(bool(o.goals) for o in movers) == 6
+    assert all(math.isclose(math.hypot(*o.velocity), 0.5) for o in movers)
+    fast = crossing(np.random.default_rng(0), movers=(6, 6), speed=(2.0, 2.0))
+    assert [round(math.hypot(*o.velocity), 9) for o in fast.obstacles if o.moving] == [2.0] * 6
+    assert movers_clear_of_start(fast)
+    # the defaults are the registered suites' draws
+    assert dense_crowd(np.random.default_rng(4)) == GENERATORS["dense_crowd"](
+        np.random.default_rng(4))
+    with pytest.raises(ValueError, match=r"speed: expected a range \(low, high\) with 0 < low"):
+        crossing(np.random.default_rng(0), speed=(1.5, 0.8))
+    with pytest.raises(ValueError, match=r"movers: expected a range"):
+        dense_crowd(np.random.default_rng(0), movers=(0, 5))
