@@ -421,6 +421,14 @@ class DWAPolicy(LayeredPolicy):
             return DriveCommand(min(max(0.0, v_low), v_high), min(max(0.0, w_low), w_high))
         hit = perception.ranges < episode.lidar_max_range * (1.0 - 1e-6)
         moving = hit & step.unexplained
+        mapper = self.mapper
+        if mapper is not None and moving.any():
+            # a return on a cell two scans have confirmed is a static obstacle's surface
+            # (a mover's returns keep landing on new cells, as IAPF's "fresh" test says):
+            # only the rest may move. The diff robot cannot sidestep, and growing a static
+            # unknown obstacle it passes at a few centimetres would make every way forward
+            # inadmissible
+            moving &= ~mapper.confirmed(mapper.grid.spec.flat_of_points(step.points))
         choice = dwa_unicycle_choose(perception.position, perception.heading, perception.speed,
                                      perception.turn_rate, step.target,
                                      step.points[hit & ~moving], step.points[moving],

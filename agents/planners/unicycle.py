@@ -645,7 +645,10 @@ def dwa_unicycle_choose(position: np.ndarray, heading: float, speed: float, turn
         offsets = points - position[None, :]
         now = min(now, math.sqrt(float(np.min(np.einsum("ij,ij->i", offsets, offsets))))
                   - robot_radius)
-    threshold = min(params.hit_margin, now)
+    # inside the margin already, a sample hits when it comes closer than half the gap left
+    # (or a centimetre closer, if less): exactly "no closer than now" would forbid the small
+    # approach of driving past the obstacle along its surface, and a diff robot cannot sidestep
+    threshold = min(params.hit_margin, max(now - 0.01, 0.5 * now))
     hits = gaps < threshold
     hit_any = hits.any(axis=1)
     # the hit time interpolated between the last free sample and the first hit (the gap at
@@ -682,6 +685,12 @@ def dwa_unicycle_choose(position: np.ndarray, heading: float, speed: float, turn
              + params.clearance_weight * np.minimum(distance, cap) / cap
              + params.speed_weight * speeds / limits.max_forward_speed)
     score = np.where(admissible, value, -math.inf)
+    still = (np.abs(speeds) < 1e-6) & (np.abs(turns) < 1e-6)
+    if abs(speed) < 1e-3 and abs(turn_rate) < 1e-3 and (admissible & ~still).any():
+        # standing still wins only when nothing else is admissible: a robot stopped facing
+        # its target past an obstacle's surface would otherwise wait there for good (the
+        # heading term is at its best), where a turn on the spot opens a way forward
+        score = np.where(still, -math.inf, score)
     if admissible.any():
         index = int(np.argmax(score))
     else:  # nothing can stop in time: brake hardest, turned the way that stays free longest

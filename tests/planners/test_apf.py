@@ -127,3 +127,9 @@ def test_apf_policy_exposes_its_potential_for_heat_maps() -> None:
     policy.reset(info)
     values = policy.potential(np.array([[1.0, 1.0], info["goal"]]))
     assert values.shape == (2,) and values[1] < values[0]
+
+
+@pytest.mark.parametrize("seed", [0, 2])
+def test_apf_drives_the_diff_robot_to_the_goal(seed: int) -> None:
+    episode = run_episode(APFPolicy(), "IAPF-Nav-Diff-v0", seed)
+    assert episode.success, episode.outcome

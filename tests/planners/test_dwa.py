@@ -279,3 +279,43 @@ def test_predict_before_reset_and_malformed_observations() -> None:
     action, _ = policy.predict(observation)
     assert action.shape == (2,) and np.all(np.abs(action) <= 1.0)
     assert policy.last_choice is not None
+
+
+# -- differential drive (issue 19): Fox et al.'s DWA in (v, w) ------------------------------------
+@pytest.mark.parametrize("env_id", ["IAPF-Nav-Diff-v0", "IAPF-Nav-Unknown-Diff-v0"])
+@pytest.mark.parametrize("seed", range(2))
+def test_dwa_drives_the_diff_robot_to_the_goal(env_id: str, seed: int) -> None:
+    episode = run_episode(DWAPolicy(), env_id, seed)
+    assert episode.success, f"{env_id} seed {seed}: {episode.outcome}"
+
+
+def test_the_diff_dwa_commands_stay_in_the_window_and_admissible() -> None:
+    from agents.planners.unicycle import DWAUnicycleChoice, velocity_window
+
+    env = gym.make("IAPF-Nav-Diff-v0")
+    try:
+        observation, info = env.reset(seed=3)
+        policy = DWAPolicy()
+        policy.reset(info)
+        limits = policy.episode.drive_limits if policy.episode is not None else None
+        assert limits is not None
+        applied = np.zeros(2)
+        for _ in range(150):
+            action, _ = policy.predict(observation)
+            choice = policy.last_choice
+            assert isinstance(choice, DWAUnicycleChoice)
+            if choice.admissible.any():
+                assert choice.admissible[choice.index]
+            v_low, v_high, w_low, w_high = velocity_window(applied[0], applied[1], limits, 0.1)
+            command = choice.command
+            assert v_low - 1e-6 <= command.speed <= v_high + 1e-6
+            assert w_low - 1e-6 <= command.turn_rate <= w_high + 1e-6
+            observation, _, terminated, truncated, info = env.step(action)
+            # the env applied what was asked: nothing was beyond the limits
+            assert np.allclose(info["applied_command"], [command.speed, command.turn_rate],
+                               atol=1e-5)
+            applied = np.asarray(info["applied_command"], dtype=np.float64)
+            if terminated or truncated:
+                break
+    finally:
+        env.close()

@@ -323,3 +323,21 @@ def test_fleeing_a_mover_never_drives_into_a_known_obstacle() -> None:
     allowed = (0.05 - params.safety_clearance) / params.safety_time
     assert -command[0] <= allowed + 1e-9  # toward the known obstacle (west): bounded
     assert abs(command[1]) > 0.3  # out of the way sideways instead
+
+
+# -- differential drive (issue 19) --------------------------------------------------------------
+DIFF_SUITES = ("IAPF-Nav-Diff-v0", "IAPF-Nav-Trap-Diff-v0", "IAPF-Nav-Unknown-Diff-v0")
+
+
+@pytest.mark.parametrize("env_id", DIFF_SUITES)
+@pytest.mark.parametrize("seed", range(2))
+def test_iapf_drives_the_diff_robot_to_the_goal(env_id: str, seed: int) -> None:
+    episode = run_episode(IAPFPolicy(), env_id, seed)
+    assert episode.success, f"{env_id} seed {seed}: {episode.outcome}"
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_trap_holds_for_the_diff_robot_apf_stalls_and_iapf_escapes(seed: int) -> None:
+    apf = run_episode(APFPolicy(), "IAPF-Nav-Trap-Diff-v0", seed)
+    assert not apf.success and not apf.collision  # the local minimum: stuck, untouched
+    assert run_episode(IAPFPolicy(), "IAPF-Nav-Trap-Diff-v0", seed).success

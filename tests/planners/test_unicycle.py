@@ -6,11 +6,18 @@ from __future__ import annotations
 
 import itertools
 import math
+from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
+import iapf_gym  # noqa: F401  (registers the envs)
+from agents.planners.apf import APFPolicy
+from agents.planners.astar import AStarPolicy
 from agents.planners.following import PathFollower
+from agents.planners.iapf import IAPFPolicy
+from agents.planners.policy import EpisodeInfo, ScriptedPolicy, decode_observation, explained_by_map
 from agents.planners.unicycle import (
     DriveCommand,
     DriveLimits,
@@ -268,3 +275,83 @@ def test_braking_rollout_stops_within_the_braking_distance() -> None:
     paths = braking_rollout(0.0, 0.0, 0.0, np.array([[1.0, 0.0]]), LIMITS, DT)
     assert paths[0, -1, 0] == pytest.approx(1.0 * DT + 0.5, abs=0.03)
     assert abs(paths[0, -1, 1]) < 1e-12
+
+
+# -- with the env ---------------------------------------------------------------------------------
+def _drive(policy: ScriptedPolicy, env_id: str, seed: int, steps: int = 2000
+           ) -> tuple[dict[str, Any], int]:
+    """Run an episode checking every step that the env applied exactly the (v, w) the policy
+    asked for (nothing beyond the limits or the window) and that its decoded pose is the
+    env's."""
+    env = gym.make(env_id)
+    try:
+        observation, info = env.reset(seed=seed)
+        policy.reset(info)
+        for step in range(steps):
+            perception = decode_observation(policy.episode, observation)  # type: ignore[arg-type]
+            assert np.allclose(perception.position, info["position"], atol=1e-4)
+            assert abs(wrap_angle(perception.heading - info["heading"])) < 1e-5
+            action, _ = policy.predict(observation)
+            drive = policy.last_drive
+            assert drive is not None
+            observation, _, terminated, truncated, info = env.step(action)
+            assert np.allclose(info["applied_command"], [drive.speed, drive.turn_rate],
+                               atol=1e-5)
+            if terminated or truncated:
+                return info, step + 1
+    finally:
+        env.close()
+    return info, steps
+
+
+def test_the_diff_observation_decodes_to_the_pose_and_world_frame_beams() -> None:
+    env = gym.make("IAPF-Nav-Diff-v0")
+    try:
+        observation, info = env.reset(seed=1)
+        episode = EpisodeInfo.from_info(info)
+        assert episode.kinematics == "diff" and episode.drive_limits == DriveLimits()
+        assert episode.observation_size == 6 + len(info["lidar_angles"])
+        rng = np.random.default_rng(0)
+        for _ in range(40):
+            perception = decode_observation(episode, observation)
+            assert np.allclose(perception.position, info["position"], atol=1e-4)
+            assert np.allclose(perception.velocity, info["velocity"], atol=1e-5)
+            heading = float(info["heading"])
+            assert np.allclose(perception.beam_directions[0],
+                               [math.cos(heading), math.sin(heading)], atol=1e-6)
+            # every return lies on a wall or a known obstacle (the paper suite knows them all)
+            hit = perception.ranges < episode.lidar_max_range * (1 - 1e-6)
+            points = perception.position + perception.ranges[hit, None] * \
+                perception.beam_directions[hit]
+            assert explained_by_map(episode, points, 0.02).all()
+            observation, _, terminated, _, info = env.step(
+                rng.uniform((0.0, -1.0), (1.0, 1.0)).astype(np.float32))
+            if terminated:
+                break
+    finally:
+        env.close()
+
+
+def test_holonomic_info_decodes_as_before() -> None:
+    env = gym.make("IAPF-Nav-v0")
+    try:
+        observation, info = env.reset(seed=0)
+    finally:
+        env.close()
+    episode = EpisodeInfo.from_info(info)
+    assert episode.kinematics == "holonomic" and episode.drive_limits is None
+    perception = decode_observation(episode, observation)
+    assert perception.beam_directions is episode.beam_directions
+    assert perception.heading == 0.0 and perception.turn_rate == 0.0
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_astar_follows_its_path_with_pure_pursuit_on_the_diff_robot(seed: int) -> None:
+    info, _ = _drive(AStarPolicy(), "IAPF-Nav-Diff-v0", seed)
+    assert info["is_success"]
+
+
+@pytest.mark.parametrize("make", [APFPolicy, IAPFPolicy])
+def test_field_planners_never_ask_beyond_the_limits(make: type[ScriptedPolicy]) -> None:
+    info, steps = _drive(make(), "IAPF-Nav-Diff-v0", 0)
+    assert info["is_success"] and steps > 50
