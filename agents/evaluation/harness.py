@@ -32,7 +32,9 @@ Each episode gives one :class:`EpisodeRecord`, whose JSON form has exactly these
                             trajectory [m]; negative on a collision
                             (:mod:`agents.evaluation.metrics`)
 ``compute_ms_per_step``     the policy's wall time (``reset`` hook plus every ``predict``) over
-                            ``steps`` [ms]; the only field that varies from run to run
+                            ``steps`` [ms]; the only field that varies from run to run (for a
+                            learned policy run in a batch, its share of the batch's time:
+                            :mod:`agents.evaluation.batched`)
 ``difficulty``              the scenario's difficulty metrics, :func:`iapf_gym.difficulty` (a
                             dict: ``tortuosity``, ``narrowest_passage``, ``obstacle_density``,
                             ``unknown_blocked_share``, ``mover_density``, ...; its path keys
@@ -587,24 +589,29 @@ def evaluate(
     workers: int | None = None,
     backend: str = "local",
     progress: bool = True,
+    batched: bool = True,
 ) -> list[EpisodeResult]:
     """Run the tasks (in parallel, see :func:`agents.evaluation.parallel.parallel_map`); the
     results come back in task order.
 
-    The episodes run grouped by scenario (suite, then seed, in order of first appearance; the
-    policies' order kept within a group), so that the policies meeting one scenario mostly share
-    a worker and its :func:`scenario_difficulty` cache. Episodes are independent, so the order
-    in which they run changes no record.
+    With ``batched`` (the default) the episodes of one policy on one suite run as one batch in
+    a native vector env (:mod:`agents.evaluation.batched`), a learned policy with one forward
+    pass per step for all of them: the same records, bit for bit, as one at a time, except
+    ``compute_ms_per_step`` (a learned batch's time is shared out among its episodes).
+    ``batched=False`` runs every episode alone in its own env, grouped by scenario (suite,
+    then seed). The progress bar names the policy and suite of the job it waits on. Episodes
+    are independent, so the order in which they run changes no record.
     """
+    # batched builds on this module's records: imported here, not at the top
+    from agents.evaluation.batched import job_label, plan_jobs, run_job
+
     items = list(tasks)
-    suite_rank: dict[Suite, int] = {}
-    for task in items:
-        suite_rank.setdefault(task.suite, len(suite_rank))
-    order = sorted(range(len(items)),
-                   key=lambda index: (suite_rank[items[index].suite], items[index].seed))
-    ran = parallel_map(run_episode, [items[index] for index in order], workers, backend,
-                       progress, "episodes")
-    by_position = dict(zip(order, ran, strict=True))
+    jobs = plan_jobs(items, batched)
+    ran = parallel_map(run_job, [[items[index] for index in job] for job in jobs], workers,
+                       backend, progress, "episodes", sizes=len, label=job_label,
+                       chunksize=1 if batched else None)
+    by_position = {index: result for job, results in zip(jobs, ran, strict=True)
+                   for index, result in zip(job, results, strict=True)}
     return [by_position[index] for index in range(len(items))]
 
 

@@ -80,6 +80,9 @@ def parallel_map(
     backend: str = "local",
     progress: bool = True,
     description: str = "jobs",
+    sizes: Callable[[Job], int] | None = None,
+    label: Callable[[Job], str] | None = None,
+    chunksize: int | None = None,
 ) -> list[Result]:
     """``[function(job) for job in jobs]``, computed by ``workers`` processes, in input order.
 
@@ -93,6 +96,11 @@ def parallel_map(
         local Ray instance; needs the ``ray`` extra).
     :param progress: show a tqdm progress bar (on stderr).
     :param description: the progress bar's label.
+    :param sizes: how many units (the bar's ``ep``) each job is; 1 each by default.
+    :param label: what a job is, shown beside the bar for the job whose result is awaited
+        next (results come in input order, so that is the earliest job still running).
+    :param chunksize: jobs sent to a worker at a time; by default about a sixteenth of each
+        worker's share (small chunks keep workers balanced when jobs vary in length).
     :raises ValueError: for an unknown backend or a worker count below 1.
     :raises ImportError: for ``backend="ray"`` without ray installed.
     """
@@ -100,25 +108,44 @@ def parallel_map(
         raise ValueError(f"expected backend in {list(BACKENDS)}, got {backend!r}")
     workers = local_workers(workers, backend)
     items = list(jobs)
-    bar = tqdm(total=len(items), desc=description, disable=not progress, unit="ep")
+    counts = [1] * len(items) if sizes is None else [int(sizes(item)) for item in items]
+    labels = None if label is None else [label(item) for item in items]
+    bar = tqdm(total=sum(counts), desc=description, disable=not progress, unit="ep")
+    ticker = _Ticker(bar, counts, labels)
     try:
         if backend == "local" and (workers == 1 or len(items) <= 1):
-            return [_tick(bar, function(item)) for item in items]
+            return [ticker.tick(function(item)) for item in items]
         workers = min(workers, max(1, len(items)))
         # Small chunks keep the workers balanced: episodes vary from 0.01 s to seconds.
-        chunk = max(1, len(items) // (workers * 16))
+        chunk = chunksize if chunksize is not None else max(1, len(items) // (workers * 16))
         if backend == "ray":
-            return [_tick(bar, r) for r in _ray_imap(function, items, workers, chunk)]
+            return [ticker.tick(r) for r in _ray_imap(function, items, workers, chunk)]
         context = multiprocessing.get_context("spawn")
         with context.Pool(workers, initializer=_single_threaded) as pool:
-            return [_tick(bar, r) for r in pool.imap(function, items, chunksize=chunk)]
+            return [ticker.tick(r) for r in pool.imap(function, items, chunksize=chunk)]
     finally:
         bar.close()
 
 
-def _tick(bar: tqdm, result: Result) -> Result:
-    bar.update(1)
-    return result
+class _Ticker:
+    """Advances the bar by each job's size as its result arrives, and names the next job."""
+
+    def __init__(self, bar: tqdm, counts: list[int], labels: list[str] | None) -> None:
+        self.bar = bar
+        self.counts = counts
+        self.labels = labels
+        self.done = 0
+        self._show()
+
+    def _show(self) -> None:
+        if self.labels is not None and self.done < len(self.labels):
+            self.bar.set_postfix_str(self.labels[self.done])
+
+    def tick(self, result: Result) -> Result:
+        self.bar.update(self.counts[self.done])
+        self.done += 1
+        self._show()
+        return result
 
 
 def _ray_imap(
