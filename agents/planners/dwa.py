@@ -99,7 +99,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.planners.global_layer import GlobalLayerParams, GlobalStep, LayeredPolicy
-from agents.planners.policy import Perception
+from agents.planners.policy import EpisodeInfo, Perception
+from agents.planners.tracking import ObjectTracker
 from agents.planners.unicycle import (
     DriveCommand,
     DWAUnicycleChoice,
@@ -387,6 +388,12 @@ class DWAPolicy(LayeredPolicy):
         self.params = DWAParams() if params is None else params
         self.diff_params = DWAUnicycleParams() if diff_params is None else diff_params
         self.last_choice: DWAChoice | DWAUnicycleChoice | None = None
+        self.tracker: ObjectTracker | None = None
+        self.static_speed = 0.1  # [m/s]: a tracked object slower along the line is static
+
+    def _on_reset(self, episode: EpisodeInfo) -> None:
+        self.tracker = None
+        super()._on_reset(episode)
 
     def _local_command(self, perception: Perception, step: GlobalStep
                        ) -> np.ndarray | DriveCommand:
@@ -421,14 +428,24 @@ class DWAPolicy(LayeredPolicy):
             return DriveCommand(min(max(0.0, v_low), v_high), min(max(0.0, w_low), w_high))
         hit = perception.ranges < episode.lidar_max_range * (1.0 - 1e-6)
         moving = hit & step.unexplained
-        mapper = self.mapper
-        if mapper is not None and moving.any():
-            # a return on a cell two scans have confirmed is a static obstacle's surface
-            # (a mover's returns keep landing on new cells, as IAPF's "fresh" test says):
-            # only the rest may move. The diff robot cannot sidestep, and growing a static
-            # unknown obstacle it passes at a few centimetres would make every way forward
-            # inadmissible
-            moving &= ~mapper.confirmed(mapper.grid.spec.flat_of_points(step.points))
+        if self.tracker is None:
+            self.tracker = ObjectTracker(episode.dt)
+        objects = self.tracker.update(perception.position, step.points, perception.ranges,
+                                      step.unexplained)
+        if moving.any():
+            # only what may move grows: an object tracked over two scans or more whose range
+            # rate is below ``static_speed``, its returns on confirmed cells, is static (the
+            # diff robot cannot sidestep, and growing a static unknown obstacle it passes at
+            # a few centimetres would make every way forward inadmissible); one just seen,
+            # closing in or receding, may move
+            static = np.zeros(len(moving), dtype=bool)
+            for obj in objects:
+                if obj.age >= 2 and obj.speed < self.static_speed:
+                    static[obj.beams] = True
+            mapper = self.mapper
+            if mapper is not None:  # and on cells two scans have confirmed
+                static &= mapper.confirmed(mapper.grid.spec.flat_of_points(step.points))
+            moving &= ~static
         choice = dwa_unicycle_choose(perception.position, perception.heading, perception.speed,
                                      perception.turn_rate, step.target,
                                      step.points[hit & ~moving], step.points[moving],

@@ -514,8 +514,17 @@ class IAPFPolicy(LayeredPolicy):
         # diff drive: the filtered velocity through the controller, then the arc it will
         # drive checked against the scan, the known map and the walls
         drive = self.drive_of(command, perception)
-        return guard_drive(episode, perception, drive, step.points, step.unexplained,
+        return guard_drive(episode, perception, drive, step.points, self._may_move(step),
                            self.params.safety_clearance, self.params.guard_obstacle_speed)
+
+    def _may_move(self, step: GlobalStep) -> np.ndarray:
+        """The unexplained returns not on a confirmed cell: those that may be a mover's (a
+        static obstacle's surface is confirmed within two scans, see :meth:`_fresh`)."""
+        mapper = self.mapper
+        if mapper is None or not step.unexplained.any():
+            return step.unexplained
+        cells = mapper.grid.spec.flat_of_points(step.points)
+        return step.unexplained & ~mapper.confirmed(cells)
 
     def local_force(self, position: np.ndarray, target: np.ndarray | None,
                     objects: list[TrackedObject]) -> np.ndarray:

@@ -63,7 +63,8 @@ from agents.planners.unicycle import (
 )
 
 KINEMATICS = ("holonomic", "diff")
-DRIVE_MARGIN = 0.05  # [m]: the diff controller stops this far short of a return ahead
+DRIVE_MARGIN = 0.02  # [m]: the diff controller stops this far short of a return ahead (the
+# cost map's lethal tolerance: a wider corridor would see the sides of a 0.5 m passage ahead)
 
 _REQUIRED_INFO_KEYS = ("start", "goal", "world_size", "robot_radius", "goal_tolerance",
                        "known_obstacles", "lidar_angles", "lidar_max_range", "max_speed", "dt")
