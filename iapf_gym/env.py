@@ -13,6 +13,14 @@ import numpy as np
 from iapf_gym import episode, kinematics
 from iapf_gym.generators import GENERATORS
 from iapf_gym.kinematics import DriveLimits
+from iapf_gym.noise import (
+    ActuationNoise,
+    SensorNoise,
+    apply_sensor_noise,
+    episode_key,
+    parse_actuation_noise,
+    parse_sensor_noise,
+)
 from iapf_gym.rewards import RewardWeights, zero_terms
 from iapf_gym.scenario import Scenario
 from iapf_gym.sensors import Lidar, LidarConfig
@@ -255,7 +263,8 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
     ``known_obstacles`` ((K, 3) x, y, radius of the static obstacles on the prior map, and no
     others), ``start``, ``goal``, ``world_size``, ``robot_radius``, ``goal_tolerance``,
     ``lidar_angles``, ``lidar_max_range``, ``max_speed``, ``dt``, ``max_episode_steps``
-    (the step limit), ``kinematics`` (``"holonomic"`` or ``"diff"``).
+    (the step limit), ``kinematics`` (``"holonomic"`` or ``"diff"``), ``sensor_noise`` and
+    ``actuation_noise`` (the episode's models as dicts, or None: exact).
 
     | key               | robot      | when        | value                                       |
     |-------------------|------------|-------------|---------------------------------------------|
@@ -275,8 +284,18 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
     gym.make("IAPF-Nav-v0", render_mode=None, scenario="paper", n_beams=32,
              max_range=5.0, max_speed=None, dt=0.1, physics_dt=0.005,
              reward_weights=RewardWeights(), kinematics=None, drive_limits=None,
-             max_accel=None)
+             max_accel=None, sensor_noise=None, actuation_noise=None)
     ```
+    - ``sensor_noise``: the lidar's range noise, dropout and spurious returns
+      (:class:`iapf_gym.noise.SensorNoise`): a preset (``"realistic"``, ``"harsh"``), a dict of
+      its fields, ``"none"`` (exact, overriding a scenario's key), or None (the default: the
+      scenario's ``sensor_noise`` key, else exact, every number as before bit for bit). It
+      corrupts the observed ranges only, never the dynamics; seeded by the env (a child of
+      ``np_random``'s seed sequence, taken after the scenario is drawn). See ``docs/noise.md``.
+    - ``actuation_noise``: a perturbation of the applied command in proportion to it
+      (:class:`iapf_gym.noise.ActuationNoise`; the diff robot's (v, w), the holonomic (vx,
+      vy)), held within the robot's limits; ``info["applied_command"]`` reports it where that
+      key exists. Same values and rule as ``sensor_noise``; off by default.
     - ``kinematics``: ``"holonomic"`` or ``"diff"``; None: the fixed scenario's
       ``kinematics`` key, else holonomic. A scenario (fixed or from ``reset``'s options)
       whose key names the other robot is a ``ValueError`` unless ``kinematics`` was given.
@@ -301,7 +320,8 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Version History
     - v0: initial version; the diff robot and ``max_accel`` added (issue 19), the holonomic
-      robot unchanged bit for bit.
+      robot unchanged bit for bit; ``sensor_noise`` and ``actuation_noise`` added (issue 20),
+      off by default (the reset info gains their two keys, every other number unchanged).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
@@ -311,7 +331,10 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
                  dt: float = 0.1, physics_dt: float = 0.005,
                  reward_weights: RewardWeights | None = None, kinematics: str | None = None,
                  drive_limits: DriveLimits | Mapping[str, Any] | None = None,
-                 max_accel: float | None = None) -> None:
+                 max_accel: float | None = None,
+                 sensor_noise: str | SensorNoise | Mapping[str, Any] | None = None,
+                 actuation_noise: str | ActuationNoise | Mapping[str, Any] | None = None
+                 ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode: expected one of {self.metadata['render_modes']} or "
                              f"None, got {render_mode!r}")
@@ -343,6 +366,11 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
                                         kinematics=kinematics, drive_limits=limits,
                                         max_accel=kinematics_max_accel(max_accel))
         self.lidar = Lidar(LidarConfig(n_beams=n_beams, max_range=max_range))
+        # None: each scenario's key decides; else the model (all zeros: exact, given)
+        self._sensor_setting: SensorNoise | None = episode.noise_setting(
+            sensor_noise, parse_sensor_noise, SensorNoise)
+        self._actuation_setting: ActuationNoise | None = episode.noise_setting(
+            actuation_noise, parse_actuation_noise, ActuationNoise)
         self.reward_weights = reward_weights if reward_weights is not None else RewardWeights()
         if not isinstance(self.reward_weights, RewardWeights):
             raise ValueError(f"reward_weights: expected RewardWeights, got "
@@ -363,7 +391,12 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
         self._scenario: Scenario | None = None
         self._elapsed_steps = 0
         self._max_episode_steps = 0
-        self._ranges = np.full(n_beams, float(max_range))
+        self._ranges = np.full(n_beams, float(max_range))  # what the robot sees
+        # the exact scan, for evaluation code only (never in info or the observation)
+        self._true_ranges = self._ranges
+        self._sensor_noise: SensorNoise | None = None  # the episode's models
+        self._actuation_noise: ActuationNoise | None = None
+        self._noise_key = np.zeros(1, dtype=np.uint64)
         self._trajectory: list[tuple[float, float]] = []
         self._renderer: Any = None
         self._closed = False
@@ -411,6 +444,12 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
         super().reset(seed=seed)
         scenario, world = start_episode(*source, self.np_random, self.world_config)
         self._scenario, self._world = scenario, world
+        self._sensor_noise, self._actuation_noise = episode.noise_models(
+            scenario, self._sensor_setting, self._actuation_setting)
+        if self._sensor_noise is not None or self._actuation_noise is not None:
+            # after the scenario's draws, from a child seed sequence: the scenarios stay those
+            # of the noise-free env
+            self._noise_key = np.array([episode_key(self.np_random)], dtype=np.uint64)
         self._elapsed_steps = 0
         self._max_episode_steps = episode.step_limit(scenario, self.world_config)
         position = world.position
@@ -419,7 +458,8 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
         observation = self._observe(world, position, world.velocity)
         info = self._info(world, position, world.velocity, False, False, zero_terms())
         info.update(episode.reset_info(scenario, self.lidar, self.world_config,
-                                       self._max_episode_steps))
+                                       self._max_episode_steps, self._sensor_noise,
+                                       self._actuation_noise))
         if self.render_mode == "human":
             self.render()
         return observation, info
@@ -429,6 +469,11 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
         self._require_open("step")
         world = self._require_world()
         command = self._velocity_command(action)
+        if self._actuation_noise is not None:
+            applied = episode.actuate(np.array([command], dtype=np.float64),
+                                      self._actuation_noise, self._noise_key,
+                                      np.array([self._elapsed_steps]), self.world_config)
+            command = (float(applied[0, 0]), float(applied[0, 1]))
         world.step(command)
         self._elapsed_steps += 1
         position, velocity = world.position, world.velocity
@@ -516,18 +561,28 @@ class IAPFNavEnv(gym.Env[np.ndarray, np.ndarray]):
         if limits is not None:
             heading = world.heading
             rotation = (math.cos(heading), math.sin(heading))
-            self._ranges = self.lidar.scan(position, world.obstacles(), scenario.size, rotation)
+            self._ranges = self._sensed(
+                self.lidar.scan(position, world.obstacles(), scenario.size, rotation))
             goal_x, goal_y = scenario.goal
             return episode.write_diff_observation(
                 np.empty(self.observation_space.shape, dtype=np.float32),
                 (goal_x - position[0], goal_y - position[1]), rotation, world.command,
                 self._ranges, scenario.size, limits, self.lidar.max_range)
-        self._ranges = self.lidar.scan(position, world.obstacles(), scenario.size)
+        self._ranges = self._sensed(self.lidar.scan(position, world.obstacles(), scenario.size))
         goal_x, goal_y = scenario.goal
         return episode.write_observation(
             np.empty(self.observation_space.shape, dtype=np.float32),
             (goal_x - position[0], goal_y - position[1]), (velocity[0], velocity[1]),
             self._ranges, scenario.size, self.world_config.max_speed, self.lidar.max_range)
+
+    def _sensed(self, ranges: np.ndarray) -> np.ndarray:
+        """The ranges the robot reads: the exact scan (kept in ``_true_ranges``) through the
+        episode's sensor noise, the step's own numbers (its index: the elapsed steps)."""
+        self._true_ranges = ranges
+        if self._sensor_noise is None:
+            return ranges
+        return apply_sensor_noise(ranges[None, :], self._sensor_noise, self._noise_key,
+                                  np.array([self._elapsed_steps]), self.lidar.max_range)[0]
 
     def _info(self, world: World, position: np.ndarray, velocity: np.ndarray, reached: bool,
               collided: bool, terms: dict[str, float]) -> dict[str, Any]:

@@ -22,6 +22,13 @@ import numpy as np
 from gymnasium import spaces
 
 from iapf_gym.kinematics import DriveLimits, wrap_angle
+from iapf_gym.noise import (
+    ActuationNoise,
+    SensorNoise,
+    apply_actuation_noise,
+    parse_actuation_noise,
+    parse_sensor_noise,
+)
 from iapf_gym.rewards import RewardWeights
 from iapf_gym.scenario import Scenario
 from iapf_gym.sensors import Lidar
@@ -85,6 +92,51 @@ def velocity_command(x: Any, y: Any, max_speed: float) -> tuple[Any, Any]:
     if speed > max_speed:
         return x * (max_speed / speed), y * (max_speed / speed)
     return x, y
+
+
+# -- noise ----------------------------------------------------------------------------------
+def noise_setting(value: Any, parse: Any, kind: type) -> Any:
+    """An env's ``sensor_noise`` / ``actuation_noise`` kwarg checked: ``None`` when not given
+    (each scenario's key decides), else the model, an all-zero one for exact (``"none"``, a
+    dict of zeros), which overrides a scenario's key too."""
+    if value is None:
+        return None
+    model = parse(value)
+    return kind() if model is None else model
+
+
+def noise_models(scenario: Scenario, sensor: SensorNoise | None,
+                 actuation: ActuationNoise | None
+                 ) -> tuple[SensorNoise | None, ActuationNoise | None]:
+    """The episode's noise: the env's setting (:func:`noise_setting`) where given, else the
+    scenario's key; ``None`` for exact."""
+    if sensor is None:
+        sensor = parse_sensor_noise(scenario.sensor_noise)
+    if actuation is None:
+        actuation = parse_actuation_noise(scenario.actuation_noise)
+    return (sensor if sensor is not None and sensor.active else None,
+            actuation if actuation is not None and actuation.active else None)
+
+
+def actuate(commands: np.ndarray, noise: ActuationNoise, keys: np.ndarray, steps: np.ndarray,
+            config: WorldConfig) -> np.ndarray:
+    """The commands (N, 2) the robots actually get: perturbed
+    (:func:`iapf_gym.noise.apply_actuation_noise`), then held within the robot's limits (a
+    motor cannot exceed its top speed): the diff robot's v in [-max_reverse_speed,
+    max_forward_speed] and |w| <= max_turn_rate, the holonomic speed at most ``max_speed``
+    (direction kept). Arrays in the single env too, so both compute the same bits."""
+    limits = config.drive_limits
+    out = apply_actuation_noise(commands, noise, keys, steps, diff=limits is not None)
+    if limits is not None:
+        out[:, 0] = np.minimum(np.maximum(out[:, 0], -limits.max_reverse_speed),
+                               limits.max_forward_speed)
+        out[:, 1] = np.minimum(np.maximum(out[:, 1], -limits.max_turn_rate),
+                               limits.max_turn_rate)
+        return out
+    max_speed = config.max_speed
+    speed = np.sqrt(out[:, 0] * out[:, 0] + out[:, 1] * out[:, 1])
+    scale = np.where(speed > max_speed, max_speed / np.maximum(speed, max_speed), 1.0)
+    return out * scale[:, None]
 
 
 # -- observation, outcome, reward -----------------------------------------------------------
@@ -205,9 +257,15 @@ def diff_info(heading: Any, command: tuple[Any, Any]) -> dict[str, Any]:
 
 
 def reset_info(scenario: Scenario, lidar: Lidar, world_config: WorldConfig,
-               max_episode_steps: int) -> dict[str, Any]:
-    """The keys that only the reset ``info`` has: the episode's constants for planners."""
-    extra: dict[str, Any] = {"kinematics": world_config.kinematics}
+               max_episode_steps: int, sensor_noise: SensorNoise | None = None,
+               actuation_noise: ActuationNoise | None = None) -> dict[str, Any]:
+    """The keys that only the reset ``info`` has: the episode's constants for planners, the
+    noise models among them (their dicts, or None: planners may know the sensor model, never
+    the true ranges)."""
+    extra: dict[str, Any] = {
+        "kinematics": world_config.kinematics,
+        "sensor_noise": None if sensor_noise is None else sensor_noise.to_dict(),
+        "actuation_noise": None if actuation_noise is None else actuation_noise.to_dict()}
     if world_config.drive_limits is not None:
         extra["drive_limits"] = world_config.drive_limits.to_dict()
     if world_config.max_accel is not None:

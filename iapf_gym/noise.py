@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 from scipy.special import ndtri
 
-__all__ = ["ACTUATION_PRESETS", "SENSOR_PRESETS", "ActuationNoise", "SensorNoise",
+__all__ = ["ACTUATION_PRESETS", "OFF", "SENSOR_PRESETS", "ActuationNoise", "SensorNoise",
            "apply_actuation_noise", "apply_sensor_noise", "episode_key", "parse_actuation_noise",
            "parse_sensor_noise"]
 
@@ -62,6 +62,8 @@ _LEVELS = 1 << 16
 _NORMAL_TABLE = ndtri((np.arange(_LEVELS) + 0.5) / _LEVELS)
 _NORMAL_TABLE /= np.sqrt(np.mean(_NORMAL_TABLE * _NORMAL_TABLE))
 _ACTUATION_STREAM = np.uint64(1 << 63)  # keeps the actuation counters apart from the lidar's
+#: the name of exact sensing / actuation: as ``None``, but given, so it overrides a scenario's key
+OFF = "none"
 
 
 def _probability(value: float, name: str) -> float:
@@ -159,9 +161,11 @@ def _parse(value: Any, kind: type, presets: Mapping[str, Any], name: str) -> Any
     if isinstance(value, kind):
         return value if value.active else None
     if isinstance(value, str):
+        if value == OFF:
+            return None
         if value not in presets:
-            raise ValueError(f"{name}: expected None, a preset {sorted(presets)} or a dict of "
-                             f"{[f.name for f in fields(kind)]}, got {value!r}")
+            raise ValueError(f"{name}: expected None, {OFF!r}, a preset {sorted(presets)} or a "
+                             f"dict of {[f.name for f in fields(kind)]}, got {value!r}")
         return presets[value]
     if isinstance(value, Mapping):
         allowed = {f.name for f in fields(kind)}
@@ -176,13 +180,14 @@ def _parse(value: Any, kind: type, presets: Mapping[str, Any], name: str) -> Any
 
 
 def parse_sensor_noise(value: Any) -> SensorNoise | None:
-    """``None``, a preset name, a :class:`SensorNoise` or its dict, checked; ``None`` for exact
-    sensing (all fields 0 included)."""
+    """``None``, ``"none"``, a preset name, a :class:`SensorNoise` or its dict, checked;
+    ``None`` for exact sensing (``"none"`` and all fields 0 included)."""
     return _parse(value, SensorNoise, SENSOR_PRESETS, "sensor_noise")
 
 
 def parse_actuation_noise(value: Any) -> ActuationNoise | None:
-    """``None``, a preset name, an :class:`ActuationNoise` or its dict, checked."""
+    """``None``, ``"none"``, a preset name, an :class:`ActuationNoise` or its dict, checked;
+    ``None`` for an exact command."""
     return _parse(value, ActuationNoise, ACTUATION_PRESETS, "actuation_noise")
 
 

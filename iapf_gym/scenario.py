@@ -39,6 +39,11 @@ The optional key ``kinematics`` (``"holonomic"`` or ``"diff"``) names the robot 
 meant for (an env's ``kinematics`` kwarg overrides it), and ``start_heading`` [rad] the diff
 robot's initial heading (default: toward the goal); see :mod:`iapf_gym.kinematics`.
 
+The optional keys ``sensor_noise`` and ``actuation_noise`` (a preset name such as
+``"realistic"``, or a dict of :class:`iapf_gym.noise.SensorNoise` /
+:class:`iapf_gym.noise.ActuationNoise` fields) give the episodes of this scenario imperfect
+sensing or actuation; an env's kwarg of the same name overrides them (see ``docs/noise.md``).
+
 Limits, each a ``ValueError`` naming the field: every side at most ``MAX_WORLD_SIDE``
 (1,000 m), at most ``MAX_OBSTACLES`` (10,000) obstacles, a file of at most ``MAX_FILE_BYTES``
 (16 MiB), ``max_steps`` at most ``MAX_STEPS`` (10^9), every obstacle reaching into the world (its
@@ -60,6 +65,13 @@ from typing import Any
 
 import numpy as np
 
+from iapf_gym.noise import (
+    ActuationNoise,
+    SensorNoise,
+    parse_actuation_noise,
+    parse_sensor_noise,
+)
+
 DEFAULT_GOAL_TOLERANCE = 0.3  # [m]
 MAX_WORLD_SIDE = 1000.0  # [m] the planners size their grids for this
 MAX_OBSTACLES = 10_000  # keeps the lidar, the physics and the reference path practical
@@ -79,9 +91,10 @@ CROWD_LIMITS: dict[str, tuple[float, float]] = {
 }
 
 _SCENARIO_KEYS = {"name", "size", "robot_radius", "start", "goal", "goal_tolerance", "obstacles",
-                  "crowd", "max_steps", "kinematics", "start_heading"}
+                  "crowd", "max_steps", "kinematics", "start_heading", "sensor_noise",
+                  "actuation_noise"}
 _REQUIRED_SCENARIO_KEYS = _SCENARIO_KEYS - {"goal_tolerance", "crowd", "max_steps", "kinematics",
-                                            "start_heading"}
+                                            "start_heading", "sensor_noise", "actuation_noise"}
 SCENARIO_KINEMATICS = ("holonomic", "diff")  # iapf_gym.kinematics.KINEMATICS
 _OBSTACLE_KEYS = {"center", "radius", "known", "velocity", "goals"}
 
@@ -260,6 +273,18 @@ class Obstacle:
             raise ValueError(f"{where}.{error}") from None
 
 
+def _noise_key(value: Any, kind: type, parse: Any) -> Any:
+    """A scenario's noise key checked: None, a preset name (kept), or the model (a dict
+    becomes one, so the scenario stays hashable); errors name ``sensor_noise`` or
+    ``actuation_noise``."""
+    if value is None or isinstance(value, kind):
+        return value
+    parse(value)  # raises naming the key and the problem
+    if isinstance(value, str):
+        return value
+    return kind(**value)
+
+
 @dataclass(frozen=True)
 class Scenario:
     """One episode's world: a ``size[0]`` x ``size[1]`` rectangle with its corner at the origin.
@@ -275,6 +300,11 @@ class Scenario:
         overrides it.
     :param start_heading: the diff robot's initial heading [rad], or None (default: toward the
         goal); the holonomic robot has no heading and ignores it.
+    :param sensor_noise: the lidar noise of this scenario's episodes: a preset name (kept as
+        the name, for the JSON), a :class:`iapf_gym.noise.SensorNoise` or its dict (stored as
+        one), or None (default: exact); an env's ``sensor_noise`` kwarg overrides it.
+    :param actuation_noise: likewise the command's perturbation
+        (:class:`iapf_gym.noise.ActuationNoise`).
     """
 
     name: str
@@ -288,6 +318,8 @@ class Scenario:
     max_steps: int | None = None
     kinematics: str | None = None
     start_heading: float | None = None
+    sensor_noise: str | SensorNoise | None = None
+    actuation_noise: str | ActuationNoise | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str):
@@ -318,6 +350,10 @@ class Scenario:
                              f"got {self.kinematics!r}")
         if self.start_heading is not None:
             set_(self, "start_heading", _number(self.start_heading, "start_heading"))
+        set_(self, "sensor_noise", _noise_key(self.sensor_noise, SensorNoise,
+                                              parse_sensor_noise))
+        set_(self, "actuation_noise", _noise_key(self.actuation_noise, ActuationNoise,
+                                                 parse_actuation_noise))
         if self.crowd is not None and not isinstance(self.crowd, CrowdParams):
             raise ValueError(f"crowd: expected CrowdParams or None, got "
                              f"{type(self.crowd).__name__}")
@@ -399,6 +435,10 @@ class Scenario:
             data["kinematics"] = self.kinematics
         if self.start_heading is not None:
             data["start_heading"] = self.start_heading
+        for name in ("sensor_noise", "actuation_noise"):
+            value = getattr(self, name)
+            if value is not None:
+                data[name] = value if isinstance(value, str) else value.to_dict()
         return data
 
     # -- episode limit -----------------------------------------------------------------------
@@ -456,7 +496,9 @@ class Scenario:
                    else None,
                    kinematics=data.get("kinematics"),
                    start_heading=_number(data["start_heading"], "start_heading")
-                   if "start_heading" in data else None)
+                   if "start_heading" in data else None,
+                   sensor_noise=data.get("sensor_noise"),
+                   actuation_noise=data.get("actuation_noise"))
 
     @classmethod
     def from_json(cls, text: str) -> Scenario:

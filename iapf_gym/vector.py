@@ -67,6 +67,7 @@ from gymnasium.vector.utils import batch_space
 
 from iapf_gym import episode, kinematics
 from iapf_gym.env import IAPFNavEnv, _checked_seed, reset_source, start_episode
+from iapf_gym.noise import apply_sensor_noise, episode_key
 from iapf_gym.rewards import zero_terms
 from iapf_gym.scenario import Scenario
 from iapf_gym.sensors import Lidar
@@ -101,8 +102,10 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         see the module docstring.
     :param env_kwargs: every argument of :class:`iapf_gym.env.IAPFNavEnv` (``scenario``,
         ``n_beams``, ``max_range``, ``max_speed``, ``dt``, ``physics_dt``, ``reward_weights``,
-        ``kinematics``, ``drive_limits``, ``max_accel``),
-        checked by it. ``scenario`` may also be a list of ``num_envs`` sources, one per env.
+        ``kinematics``, ``drive_limits``, ``max_accel``, ``sensor_noise``, ``actuation_noise``),
+        checked by it. With noise, env ``i`` takes its episode keys from its own generator at
+        the same points as the single env, so it still equals ``gym.make(id)`` seeded ``s + i``
+        bit for bit. ``scenario`` may also be a list of ``num_envs`` sources, one per env.
 
     ``reset(seed=..., options=...)``: ``seed`` is ``None``, an int (env ``i`` gets ``seed +
     i``) or a list of ``num_envs`` ints or ``None``; ``options["scenario"]`` pins the scenario
@@ -160,6 +163,8 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                                  f"{env.world_config.kinematics!r}; mixed kinematics are not "
                                  f"supported, pass kinematics= to choose one")
         self._kinematics_explicit = prototype._kinematics_explicit
+        self._sensor_setting = prototype._sensor_setting
+        self._actuation_setting = prototype._actuation_setting
         self.num_envs = int(num_envs)
         self.autoreset_mode = mode
         self.metadata = {**self.metadata, "autoreset_mode": mode}
@@ -214,7 +219,16 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._n_moving = np.zeros(n, dtype=np.int64)  # circles each env's scenario needs
         self._n_static = np.zeros(n, dtype=np.int64)
         self._observations = np.zeros((n, *self.single_observation_space.shape), np.float32)
-        self._ranges = np.zeros((n, self.lidar.config.n_beams))
+        self._ranges = np.zeros((n, self.lidar.config.n_beams))  # what the robots see
+        # the exact scans, for evaluation code only (never in info or the observations)
+        self._true_ranges = np.zeros((n, self.lidar.config.n_beams))
+        # each episode's noise: an index into the tables of distinct models (0: none, exact),
+        # so that the batch finds its groups with array operations, and its key
+        self._sensor_table: list[Any] = [None]
+        self._actuation_table: list[Any] = [None]
+        self._sensor_ids = np.zeros(n, dtype=np.int64)
+        self._actuation_ids = np.zeros(n, dtype=np.int64)
+        self._noise_keys = np.zeros(n, dtype=np.uint64)
         self._slot_counts = np.zeros(0, dtype=np.int64)
         self._renderers: list[Any] = [None] * n
 
@@ -314,6 +328,8 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                             None)
             self._fit_obstacle_arrays()
             self._ended[:] = False
+        if self._actuation_ids.any():
+            commands = self._actuated(commands)
         distance_before = self._distance
         active = None
         if resetting is not None:
@@ -451,6 +467,12 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         assert rng is not None
         scenario, world = start_episode(generator, scenario, world, rng, self.world_config)
         self._scenarios[index], self._worlds[index] = scenario, world
+        sensor, actuation = episode.noise_models(scenario, self._sensor_setting,
+                                                 self._actuation_setting)
+        self._sensor_ids[index] = _table_index(self._sensor_table, sensor)
+        self._actuation_ids[index] = _table_index(self._actuation_table, actuation)
+        if sensor is not None or actuation is not None:  # as the single env, after the draws
+            self._noise_keys[index] = episode_key(rng)
         moving = [o for o in scenario.obstacles if o.moving]
         static = world._static
         self._reserve(len(moving), len(static))
@@ -529,13 +551,16 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             scenario = self._scenarios[index]
             assert scenario is not None
             values = episode.reset_info(scenario, self.lidar, self.world_config,
-                                        int(self._limit[index]))
+                                        int(self._limit[index]),
+                                        self._sensor_table[self._sensor_ids[index]],
+                                        self._actuation_table[self._actuation_ids[index]])
             for key, value in values.items():
                 constants.setdefault(key, []).append(value)
         mask = np.zeros(n, dtype=bool)
         mask[indices] = True
         for key, values in constants.items():
-            if isinstance(values[0], dict):  # as SyncVectorEnv: a dict of batched values
+            if all(isinstance(value, dict) for value in values):  # as SyncVectorEnv: a dict
+                # of batched values (dicts mixed with None, the noise, are an object array)
                 nested: dict[str, Any] = {}
                 for name in values[0]:
                     nested[name] = _batch(name, [value[name] for value in values], indices, n)
@@ -742,7 +767,9 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             position, goal, size = self._position, self._goal, self._size
             velocity, out = self._velocity, self._observations
             ranges = self.lidar.scan_batch(position, self._circles, self._counts(), size,
-                                           out=self._ranges, rotations=rotations)
+                                           out=self._true_ranges, rotations=rotations)
+            ranges = self._sensed(ranges, None)
+            np.copyto(self._ranges, ranges)
         else:
             position, goal, size = (self._position[indices], self._goal[indices],
                                     self._size[indices])
@@ -750,6 +777,8 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             out = np.empty((len(indices), self._observations.shape[1]), dtype=np.float32)
             ranges = self.lidar.scan_batch(position, self._circles[indices],
                                            self._counts()[indices], size, rotations=rotations)
+            self._true_ranges[indices] = ranges
+            ranges = self._sensed(ranges, indices)
             self._ranges[indices] = ranges
         offset = (goal[:, 0] - position[:, 0], goal[:, 1] - position[:, 1])
         if limits is not None:
@@ -765,6 +794,38 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if indices is not None:
             self._observations[indices] = out
         return self._observations
+
+    def _sensed(self, ranges: np.ndarray, indices: np.ndarray | None) -> np.ndarray:
+        """The ranges the robots of ``indices`` (all for None) read: ``ranges`` itself where
+        no episode has sensor noise, else a new array, each env's rows by its own model, key
+        and step (row by row the single env's numbers, whatever the batch)."""
+        ids = self._sensor_ids if indices is None else self._sensor_ids[indices]
+        if not ids.any():
+            return ranges
+        keys = self._noise_keys if indices is None else self._noise_keys[indices]
+        steps = self._elapsed if indices is None else self._elapsed[indices]
+        max_range = self.lidar.max_range
+        first = int(ids[0])
+        if first and (ids == first).all():  # one model for the batch: one call
+            return apply_sensor_noise(ranges, self._sensor_table[first], keys, steps, max_range)
+        out = ranges.copy()
+        for model_id in np.unique(ids[ids > 0]):
+            rows = np.flatnonzero(ids == model_id)
+            out[rows] = apply_sensor_noise(ranges[rows], self._sensor_table[model_id],
+                                           keys[rows], steps[rows], max_range)
+        return out
+
+    def _actuated(self, commands: np.ndarray) -> np.ndarray:
+        """The commands the robots get: each env's through its actuation noise (step index:
+        its elapsed steps), the others' unchanged (see :func:`iapf_gym.episode.actuate`)."""
+        ids = self._actuation_ids
+        out = commands.copy()
+        for model_id in np.unique(ids[ids > 0]):
+            rows = np.flatnonzero(ids == model_id)
+            out[rows] = episode.actuate(commands[rows], self._actuation_table[model_id],
+                                        self._noise_keys[rows], self._elapsed[rows],
+                                        self.world_config)
+        return out
 
     def _counts(self) -> np.ndarray:
         """Circle slots per env for the lidar: all of them (unused ones are padded far away)."""
@@ -786,6 +847,15 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             raise ValueError(f"index: expected an env index in [0, {self.num_envs - 1}], got "
                              f"{index!r}")
         return int(index)
+
+
+def _table_index(table: list[Any], model: Any) -> int:
+    """The index of ``model`` in ``table`` (0: None), appended when new."""
+    for index, known in enumerate(table):
+        if known == model:
+            return index
+    table.append(model)
+    return len(table) - 1
 
 
 def _autoreset_mode(mode: Any) -> AutoresetMode:
