@@ -620,7 +620,9 @@ class IAPFPolicy(LayeredPolicy):
         if episode is None or len(ranges) == 0:
             return 1.0
         nx, ny = float(obj.direction[0]), float(obj.direction[1])
-        directions = self._directions
+        # this scan's world-frame beams (the episode's before the first step: holonomic)
+        directions = (self._directions if len(self._directions) == len(ranges)
+                      else episode.beam_directions)
         right = int(np.argmax(directions @ np.array((ny, -nx))))
         left = int(np.argmax(directions @ np.array((-ny, nx))))
         return 1.0 if ranges[right] >= ranges[left] else -1.0
