@@ -61,6 +61,7 @@ from agents.evaluation.harness import (
     Suite,
     exact_reference,
     scenario_difficulty,
+    social_and_barn,
 )
 from agents.evaluation.metrics import min_clearance, path_length, smoothness
 from iapf_gym.scenario import Scenario
@@ -405,6 +406,7 @@ def run_batch(tasks: Sequence[EpisodeTask]) -> list[EpisodeResult]:
             else ScriptedBatch(first.policy, n))
         scenarios: list[Scenario] = list(infos["scenario"])
         dt = [float(value) for value in infos["dt"]]
+        max_speed = [float(value) for value in infos["max_speed"]]
         compute_ns = np.zeros(n, dtype=np.int64)
         positions: list[list[np.ndarray]] = []
         movers: list[list[np.ndarray]] = []
@@ -449,17 +451,18 @@ def run_batch(tasks: Sequence[EpisodeTask]) -> list[EpisodeResult]:
         env.close()
     return [_result(task, scenarios[index], dt[index], positions[index], movers[index],
                     has_movers[index], final[index], int(compute_ns[index]),
-                    policy.plans(index))
+                    policy.plans(index), max_speed[index])
             for index, task in enumerate(tasks)]
 
 
 def _result(task: EpisodeTask, scenario: Scenario, dt: float, positions: list[np.ndarray],
             movers: list[np.ndarray], has_movers: bool, final: Mapping[str, Any],
-            compute_ns: int, plans: tuple[np.ndarray, ...]) -> EpisodeResult:
+            compute_ns: int, plans: tuple[np.ndarray, ...], max_speed: float) -> EpisodeResult:
     """The episode's result, computed as :func:`~agents.evaluation.harness.run_episode` does."""
     trajectory = np.asarray(positions)
     steps = len(trajectory) - 1
     success, collision = bool(final["is_success"]), bool(final["collision"])
+    social, barn = social_and_barn(scenario, trajectory, movers, dt, max_speed, success)
     record = EpisodeRecord(
         policy=task.policy,
         scenario=scenario.name,
@@ -475,6 +478,8 @@ def _result(task: EpisodeTask, scenario: Scenario, dt: float, positions: list[np
                                     np.asarray(movers) if has_movers else None),
         compute_ms_per_step=compute_ns * 1e-6 / max(steps, 1),
         difficulty=scenario_difficulty(scenario),
+        social=social,
+        barn_score=barn,
     )
     keep = task.keep_trajectory
     return EpisodeResult(

@@ -1,8 +1,10 @@
 """``iapf-nav compare``: the paper's Figure 3 reproduced, then the benchmark of every policy.
 
 Tiers (``--tier``): ``standard`` (the default, what ``make demo`` runs) is Figure 3 and the
-benchmark on the four standard suites; ``hard`` is the benchmark on the five hard suites
-(issue 10) with the success-against-difficulty plot; ``all`` is both.
+benchmark on the four standard suites; ``hard`` is the benchmark on the hard suites (issue
+10's five and issue 21's two crowd suites) with the success-against-difficulty plot; ``all`` is
+both. Every table has the BARN score; one with movers in some suite also has the social metrics
+(:data:`agents.evaluation.harness.SOCIAL_COLUMNS`).
 
 Figure 3
 --------
@@ -37,12 +39,13 @@ APF and IAPF only) on the four standard suites (:data:`SUITES`) for ``episodes``
 start at 0, are unlikely to have seen), the same seeds for every policy. Written to
 ``benchmark.md``, ``.csv`` and ``.json``.
 
-The hard tier runs the same policies on the same seeds on the five hard suites
-(:data:`HARD_SUITES`: clutter, narrow, maze, crowd, large; the crowd needs the ``crowd``
-extra), :data:`HARD_DEFAULT_EPISODES` seeds each by default (as many as the standard tier:
-a hard episode costs about twice a standard one, about 9 CPU-minutes in all with the five
-scripted policies and one model, more with each further model, so it is not part of
-``make demo``), written to ``benchmark-hard.md``, ``.csv``
+The hard tier runs the same policies on the same seeds on the hard suites
+(:data:`HARD_SUITES`: clutter, narrow, maze, crowd, large, and issue 21's dense_crowd and
+crossing; the crowd and dense_crowd need the ``crowd`` extra), :data:`HARD_DEFAULT_EPISODES`
+seeds each by default (as many as the standard tier: a hard episode costs about twice a
+standard one, about 9 CPU-minutes in all for the first five suites with the five scripted
+policies and one model, more with each further model, so it is not part of ``make demo``),
+written to ``benchmark-hard.md``, ``.csv``
 and ``.json``, and draws ``success-vs-difficulty.png``: each policy's success rate in
 equal-count bins of the difficulty metrics in
 :data:`agents.evaluation.stats.DIFFICULTY_AXES` (every record carries its scenario's
@@ -89,6 +92,7 @@ from agents.evaluation.harness import (
 )
 from agents.evaluation.outputs import atomic_write, atomic_write_text, check_output_dir
 from agents.evaluation.parallel import check_workers
+from agents.evaluation.social import SOCIAL_KEYS
 from agents.evaluation.stats import DIFFICULTY_AXES, success_by_difficulty
 from iapf_gym import ENV_IDS, GENERATORS, HARD_ENV_IDS
 from iapf_gym.scenario import Scenario
@@ -123,7 +127,7 @@ __all__ = [
 ]
 
 SUITES = tuple(ENV_IDS)  # IAPF-Nav-v0, -Trap-v0, -Unknown-v0, -Dynamic-v0
-HARD_SUITES = tuple(HARD_ENV_IDS)  # IAPF-Nav-Clutter-v0, -Narrow-, -Maze-, -Crowd-, -Large-
+HARD_SUITES = tuple(HARD_ENV_IDS)  # Clutter, Narrow, Maze, Crowd, Large, DenseCrowd, Crossing
 TIERS = ("standard", "hard", "all")
 SCRIPTED = ("apf", "astar", "iapf")  # the paper's planners
 BASELINES = ("dwa", "apf-rw")  # the field's baselines (issue 11), where the harness has them
@@ -133,6 +137,7 @@ DEFAULT_EPISODES = 50  # per suite and policy: minutes on 2 cores, about 30% mor
 HARD_DEFAULT_EPISODES = 50  # per hard suite and policy: see the module docstring
 DIFFICULTY_PLOT = "success-vs-difficulty.png"
 DIFFICULTY_BINS = 5  # equal-count bins per difficulty metric
+SOCIAL_SUMMARY_KEYS = (*SOCIAL_KEYS, "min_distance_worst")  # Summary.social, CSV order
 
 START_CLEARANCE = 0.5  # [m] gap from a start to every obstacle surface, beyond the robot radius
 MIN_START_GOAL_DISTANCE = 15.0  # [m]
@@ -383,6 +388,8 @@ def write_benchmark(
         header += [rate, f"{rate}_low", f"{rate}_high"]
     header += ["path_length", "path_ratio", "time_to_goal_s", "smoothness",
                "min_clearance", "min_clearance_worst", "compute_ms_per_step"]
+    # issue 21: every row's BARN score; the social metrics where the suite has movers
+    header += ["barn_score", *(f"social_{key}" for key in SOCIAL_SUMMARY_KEYS)]
     writer.writerow(header)
     for s in summaries:
         row: list[object] = [s.scenario, s.policy, s.episodes]
@@ -390,6 +397,8 @@ def write_benchmark(
             row += [rate.rate, rate.low, rate.high]
         row += [s.path_length, s.path_ratio, s.time_to_goal_s, s.smoothness,
                 s.min_clearance, s.min_clearance_worst, s.compute_ms_per_step]
+        row += [s.barn_score, *(math.nan if s.social is None else s.social[key]
+                                for key in SOCIAL_SUMMARY_KEYS)]
         writer.writerow(["" if isinstance(v, float) and not math.isfinite(v) else v
                          for v in row])
     table = atomic_write(out_dir / f"{name}.csv",
@@ -399,8 +408,9 @@ def write_benchmark(
 
 
 def _check_crowd(suites: Sequence[str]) -> None:
-    """The crowd suite's movers need pyrvo (the ``crowd`` extra): refuse before any episode."""
-    crowd = [suite for suite in suites if HARD_ENV_IDS.get(suite) == "crowd"]
+    """The crowd suites' ORCA movers need pyrvo (the ``crowd`` extra): refuse before any
+    episode."""
+    crowd = [suite for suite in suites if HARD_ENV_IDS.get(suite) in ("crowd", "dense_crowd")]
     if crowd and importlib.util.find_spec("pyrvo") is None:
         raise ImportError(f"{crowd[0]} (the hard tier) needs pyrvo: "
                           "pip install 'iapf-gym[crowd]'", name="pyrvo")

@@ -40,7 +40,19 @@ Each episode gives one :class:`EpisodeRecord`, whose JSON form has exactly these
                             ``unknown_blocked_share``, ``mover_density``, ...; its path keys
                             ``null`` when the goal is unreachable), computed once per scenario
                             and process (:func:`scenario_difficulty`)
+``social``                  for a scenario with movers, the social metrics of
+                            :func:`agents.evaluation.social.social_metrics` against the movers'
+                            ground truth (a dict of finite numbers: ``min_distance``,
+                            ``discomfort_share``, ``intimate_share``, ``personal_share``,
+                            ``min_ttc_s``, ``path_irregularity``); ``null`` without movers
+``barn_score``              the BARN score, :func:`agents.evaluation.social.barn_score`: success x
+                            optimal time / clip(``time_s``, 2x, 8x optimal time), the optimal
+                            time being ``reference_length`` over the robot's top speed; in
+                            [0, 0.5], 0 on a failure
 ==========================  =====================================================================
+
+Records written before these two keys existed (issue 21) read back with ``social`` ``None``
+and ``barn_score`` NaN (unknown).
 
 :func:`summarize` aggregates records per policy and scenario: success, collision and timeout
 rates with 95% Wilson intervals, and means of the other measures (see :class:`Summary`).
@@ -69,6 +81,7 @@ from agents.evaluation.metrics import min_clearance, path_length, smoothness
 from agents.evaluation.outputs import atomic_write_text, check_output_file
 from agents.evaluation.parallel import check_workers, local_workers, parallel_map
 from agents.evaluation.reference import ReferencePath, reference_path
+from agents.evaluation.social import SOCIAL_KEYS, barn_score, social_metrics
 from agents.evaluation.stats import Proportion, proportion
 from agents.rl.guided import GUIDE_MEMBER  # a constant: no torch
 from iapf_gym.scenario import Scenario
@@ -76,6 +89,7 @@ from iapf_gym.scenario import Scenario
 __all__ = [
     "MAX_EPISODES",
     "RECORD_KEYS",
+    "SOCIAL_COLUMNS",
     "TABLE_COLUMNS",
     "EpisodeRecord",
     "EpisodeResult",
@@ -94,7 +108,9 @@ __all__ = [
     "resolve_suite",
     "run_episode",
     "scenario_difficulty",
+    "social_and_barn",
     "summarize",
+    "table_columns",
     "table_rows",
     "write_json",
 ]
@@ -113,7 +129,11 @@ RECORD_KEYS = (
     "min_clearance",
     "compute_ms_per_step",
     "difficulty",
+    "social",
+    "barn_score",
 )
+#: the keys records had before ``social`` and ``barn_score`` (issue 21); still read
+_OLD_RECORD_KEYS = frozenset(RECORD_KEYS) - {"social", "barn_score"}
 SCRIPTED_POLICIES = ("apf", "astar", "iapf", "apf-rw", "dwa", "pursuit", "pursuit-shield")
 DEFAULT_ENV_ID = "IAPF-Nav-v0"
 #: episodes of one run at most (policies x suites x episodes): every task and every result is
@@ -357,6 +377,8 @@ class EpisodeRecord:
     min_clearance: float
     compute_ms_per_step: float
     difficulty: Mapping[str, Any]  # iapf_gym.difficulty of the episode's scenario
+    social: Mapping[str, float] | None = None  # None: a scenario without movers
+    barn_score: float = math.nan  # NaN: unknown (a record from before issue 21)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: non-finite numbers become ``None`` (JSON has no inf or NaN), inside
@@ -364,6 +386,8 @@ class EpisodeRecord:
         data = {key: _finite_or_none(getattr(self, key)) for key in RECORD_KEYS}
         data["difficulty"] = {key: _finite_or_none(value)
                               for key, value in self.difficulty.items()}
+        if self.social is not None:
+            data["social"] = dict(self.social)
         return data
 
     @classmethod
@@ -375,13 +399,21 @@ class EpisodeRecord:
             is not a dict.
         """
         keys = set(data)
-        if keys != set(RECORD_KEYS):
+        if keys == _OLD_RECORD_KEYS:  # written before issue 21
+            data = {**data, "social": None, "barn_score": math.nan}
+        elif keys != set(RECORD_KEYS):
             raise ValueError(f"expected record keys {list(RECORD_KEYS)}, got {sorted(keys)}")
         if not isinstance(data["difficulty"], Mapping):
             raise ValueError(f"difficulty: expected a dict, got "
                              f"{type(data['difficulty']).__name__}")
+        if data["social"] is not None and not isinstance(data["social"], Mapping):
+            raise ValueError(f"social: expected a dict or null, got "
+                             f"{type(data['social']).__name__}")
         values = {key: math.inf if data[key] is None else data[key] for key in RECORD_KEYS}
         values["difficulty"] = dict(data["difficulty"])
+        values["social"] = None if data["social"] is None else dict(data["social"])
+        if data["barn_score"] is None:
+            values["barn_score"] = math.nan
         return cls(**values)
 
 
@@ -475,6 +507,25 @@ def scenario_difficulty(scenario: Scenario) -> dict[str, Any]:
     return dict(cached)
 
 
+def social_and_barn(scenario: Scenario, trajectory: np.ndarray, movers: Sequence[np.ndarray],
+                    dt: float, max_speed: float, success: bool
+                    ) -> tuple[dict[str, float] | None, float]:
+    """An episode's ``social`` (None without movers) and ``barn_score`` (see the record keys).
+
+    :param trajectory: the robot's centres (T + 1, 2) [m].
+    :param movers: the movers' ground-truth centres at each of those samples, (K, 2) each.
+    :param max_speed: the robot's top speed [m/s] (the reset info's ``max_speed``).
+    """
+    social = None
+    if len(movers):
+        radii = [o.radius for o in scenario.obstacles if o.moving]
+        social = social_metrics(trajectory, np.asarray(movers), radii, scenario.robot_radius,
+                                dt, scenario.goal)
+    steps = len(trajectory) - 1
+    return social, barn_score(success, round(steps * dt, 9), exact_reference(scenario).length,
+                              max_speed)
+
+
 def _make_env(suite: Suite) -> gym.Env:
     kwargs = {"scenario": suite.generator} if suite.generator else {}
     return gym.make(suite.env_id, **kwargs)
@@ -490,6 +541,7 @@ def run_episode(task: EpisodeTask) -> EpisodeResult:
         observation, info = env.reset(seed=task.seed, options=options)
         scenario: Scenario = info["scenario"]
         dt = float(info["dt"])
+        max_speed = float(info["max_speed"])
         policy = make_policy(task.policy)
         began = time.perf_counter_ns()
         policy.reset(info)
@@ -514,6 +566,7 @@ def run_episode(task: EpisodeTask) -> EpisodeResult:
     trajectory = np.asarray(positions)
     steps = len(trajectory) - 1
     success, collision = bool(info["is_success"]), bool(info["collision"])
+    social, barn = social_and_barn(scenario, trajectory, movers, dt, max_speed, success)
     record = EpisodeRecord(
         policy=task.policy,
         scenario=scenario.name,
@@ -529,6 +582,8 @@ def run_episode(task: EpisodeTask) -> EpisodeResult:
                                     np.asarray(movers) if has_movers else None),
         compute_ms_per_step=compute_ns * 1e-6 / max(steps, 1),
         difficulty=scenario_difficulty(scenario),
+        social=social,
+        barn_score=barn,
     )
     keep = task.keep_trajectory
     return EpisodeResult(
@@ -624,8 +679,10 @@ class Summary:
     none): the mean path length; the mean *path ratio*, (path length + the last straight bit to
     the goal) / ``reference_length``, which completes the path inside the goal tolerance so that
     the ratio is >= 1; the mean time to goal; the mean smoothness. Over all episodes: the mean
-    of each episode's minimum clearance, the smallest of them (``min_clearance_worst``), and the
-    mean compute per step.
+    of each episode's minimum clearance, the smallest of them (``min_clearance_worst``), the
+    mean compute per step and the mean BARN score (NaN when no record has one). ``social``: over
+    the episodes with movers, the mean of each of their social metrics and the smallest
+    ``min_distance`` (``min_distance_worst``); None when no episode had movers.
     """
 
     policy: str
@@ -641,6 +698,8 @@ class Summary:
     min_clearance: float
     min_clearance_worst: float
     compute_ms_per_step: float
+    barn_score: float = math.nan
+    social: Mapping[str, float] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         data: dict[str, Any] = {}
@@ -686,9 +745,20 @@ def summarize(results: Sequence[EpisodeResult]) -> list[Summary]:
                 min_clearance=_mean([r.min_clearance for r in records]),
                 min_clearance_worst=float(min(r.min_clearance for r in records)),
                 compute_ms_per_step=_mean([r.compute_ms_per_step for r in records]),
+                barn_score=_mean([r.barn_score for r in records]),
+                social=_social_summary([r.social for r in records if r.social is not None]),
             )
         )
     return summaries
+
+
+def _social_summary(socials: Sequence[Mapping[str, float]]) -> dict[str, float] | None:
+    """Means of the social metrics, and the smallest minimum distance; None without any."""
+    if not socials:
+        return None
+    summary = {key: _mean([social[key] for social in socials]) for key in SOCIAL_KEYS}
+    summary["min_distance_worst"] = float(min(social["min_distance"] for social in socials))
+    return summary
 
 
 def write_json(
@@ -718,6 +788,15 @@ TABLE_COLUMNS = (
     "smoothness [rad/m]",
     "min clearance [m] (worst)",
     "compute [ms/step]",
+    "BARN score",
+)
+#: the columns a table gains when one of its rows has movers (:class:`Summary` ``social``)
+SOCIAL_COLUMNS = (
+    "min distance to movers [m] (worst)",
+    "discomfort % (< 0.25 m)",
+    "intimate / personal %",
+    "min TTC [s]",
+    "path irregularity [rad/m]",
 )
 
 
@@ -725,7 +804,34 @@ def _number(value: float, digits: int) -> str:
     return "-" if not math.isfinite(value) else f"{value:.{digits}f}"
 
 
+def _social_cells(social: Mapping[str, float] | None) -> list[str]:
+    if social is None:
+        return ["-"] * len(SOCIAL_COLUMNS)
+    return [
+        f"{_number(social['min_distance'], 3)} ({_number(social['min_distance_worst'], 3)})",
+        _number(100.0 * social["discomfort_share"], 1),
+        f"{_number(100.0 * social['intimate_share'], 1)} / "
+        f"{_number(100.0 * social['personal_share'], 1)}",
+        _number(social["min_ttc_s"], 2),
+        _number(social["path_irregularity"], 2),
+    ]
+
+
+def table_columns(summaries: Sequence[Summary]) -> tuple[str, ...]:
+    """:data:`TABLE_COLUMNS`, and :data:`SOCIAL_COLUMNS` when some summary has movers."""
+    if any(summary.social is not None for summary in summaries):
+        return TABLE_COLUMNS + SOCIAL_COLUMNS
+    return TABLE_COLUMNS
+
+
 def table_rows(summaries: Sequence[Summary]) -> list[list[str]]:
+    """The cells of :func:`table_columns` for each summary."""
+    social = len(table_columns(summaries)) > len(TABLE_COLUMNS)
+    return [row + (_social_cells(summary.social) if social else [])
+            for row, summary in zip(_base_rows(summaries), summaries, strict=True)]
+
+
+def _base_rows(summaries: Sequence[Summary]) -> list[list[str]]:
     """The cells of :data:`TABLE_COLUMNS` for each summary."""
     return [
         [
@@ -741,6 +847,7 @@ def table_rows(summaries: Sequence[Summary]) -> list[list[str]]:
             _number(summary.smoothness, 3),
             f"{_number(summary.min_clearance, 3)} ({_number(summary.min_clearance_worst, 3)})",
             _number(summary.compute_ms_per_step, 3),
+            _number(summary.barn_score, 3),
         ]
         for summary in summaries
     ]
@@ -748,8 +855,9 @@ def table_rows(summaries: Sequence[Summary]) -> list[list[str]]:
 
 def markdown_table(summaries: Sequence[Summary]) -> str:
     """A GitHub-flavoured markdown table of the summaries (see :class:`Summary`)."""
-    rows = [list(TABLE_COLUMNS), *table_rows(summaries)]
-    widths = [max(len(row[i]) for row in rows) for i in range(len(TABLE_COLUMNS))]
+    columns = table_columns(summaries)
+    rows = [list(columns), *table_rows(summaries)]
+    widths = [max(len(row[i]) for row in rows) for i in range(len(columns))]
     lines = ["| " + " | ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)) + " |"
              for row in rows]
     lines.insert(1, "|" + "|".join("-" * (w + 2) for w in widths) + "|")

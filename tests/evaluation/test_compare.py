@@ -171,7 +171,14 @@ def test_the_hard_tier_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[
     assert table.startswith("Hard benchmark: 1 episodes per suite and policy, seeds from 10000")
     assert "`maze` = IAPF-Nav-Maze-v0" in table
     assert table.count("\n| ") == 1 + len(HARD_SUITES) * len(policies)
-    assert "| large    | dwa" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "| large       | dwa" in out  # the column is as wide as dense_crowd
+    # the crowd suites' rows carry the social metrics, the static ones '-' there
+    assert "discomfort % (< 0.25 m)" in out and "BARN score" in out
+    rows = {(row["scenario"], row["policy"]): row for row in rows}
+    assert rows[("crossing", "iapf")]["social_min_ttc_s"] != ""
+    assert rows[("clutter", "iapf")]["social_min_ttc_s"] == ""
+    assert rows[("clutter", "iapf")]["barn_score"] != ""
 
 
 def test_the_all_tier_writes_both_tiers(tmp_path: Path, capsys: pytest.CaptureFixture[str]

@@ -41,6 +41,7 @@ RECORD_TYPES = {
     "policy": str, "scenario": str, "seed": int, "success": bool, "collision": bool,
     "timeout": bool, "steps": int, "path_length": float, "reference_length": float,
     "time_s": float, "min_clearance": float, "compute_ms_per_step": float, "difficulty": dict,
+    "barn_score": float,
 }
 DIFFICULTY_KEYS = {
     "straight_line", "shortest_path", "tortuosity", "narrowest_passage", "obstacle_count",
@@ -50,7 +51,7 @@ DIFFICULTY_KEYS = {
 SUMMARY_KEYS = {
     "policy", "scenario", "episodes", "success", "collision", "timeout", "path_length",
     "path_ratio", "time_to_goal_s", "smoothness", "min_clearance", "min_clearance_worst",
-    "compute_ms_per_step",
+    "compute_ms_per_step", "barn_score", "social",
 }
 
 
@@ -89,6 +90,8 @@ def test_json_schema(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
         assert record["reference_length"] > 0
         assert set(record["difficulty"]) == DIFFICULTY_KEYS
         assert record["difficulty"]["tortuosity"] >= 1.0
+        assert record["social"] is None  # the paper's map has no movers
+        assert 0.0 <= record["barn_score"] <= 0.5
     # in task order, though they ran grouped by scenario (seed 5 for both, then seed 6)
     assert [r["seed"] for r in data["episodes"]] == [5, 6, 5, 6]
     assert [r["policy"] for r in data["episodes"]] == ["iapf", "iapf", "apf", "apf"]
@@ -485,3 +488,51 @@ def test_a_pinned_scenarios_reference_is_solved_once_per_run(
     expected = reference_length(scenario.start, scenario.goal,
                                 scenario.obstacle_array(moving=False), 0.2, scenario.size)
     assert {result.record.reference_length for result in results} == {expected}
+
+
+def test_records_with_movers_carry_the_social_metrics_and_every_record_the_barn_score() -> None:
+    from agents.evaluation.social import SOCIAL_KEYS, barn_score, social_metrics
+
+    (suite,) = resolve_suite("IAPF-Nav-Dynamic-v0")
+    result = run_episode(EpisodeTask("iapf", suite, 3, keep_trajectory=True))
+    record = result.record
+    assert record.social is not None and list(record.social) == list(SOCIAL_KEYS)
+    assert all(math.isfinite(value) for value in record.social.values())
+    # the same numbers from the trajectory and the movers as the metrics module computes them
+    # (the movers placed by the scenario's rule: exact but on a collision's last step)
+    assert result.positions is not None and result.scenario is not None
+    from agents.evaluation.metrics import moving_obstacle_centers
+
+    times = np.arange(len(result.positions)) * 0.1
+    radii = [o.radius for o in result.scenario.obstacles if o.moving]
+    expected = social_metrics(result.positions, moving_obstacle_centers(result.scenario, times),
+                              radii, 0.2, 0.1, result.scenario.goal)
+    if not record.collision:
+        for key in SOCIAL_KEYS:
+            assert record.social[key] == pytest.approx(expected[key], abs=1e-9), key
+    assert record.barn_score == pytest.approx(
+        barn_score(record.success, record.time_s, record.reference_length, 1.0))
+    assert (record.barn_score > 0.0) == record.success
+    # the JSON form: a dict of finite numbers, and back
+    data = record.to_dict()
+    assert json.loads(json.dumps(data, allow_nan=False)) == data
+    assert EpisodeRecord.from_dict(data) == record
+    # the table of a suite with movers gains the social columns; one without does not
+    (summary,) = summarize([result])
+    assert summary.social is not None
+    assert summary.social["min_distance_worst"] == record.social["min_distance"]
+    table = markdown_table([summary])
+    assert "discomfort % (< 0.25 m)" in table and "BARN score" in table
+    plain = summarize([fake("x", True, False, 10.0, 9.8, 0.3)])
+    assert "discomfort" not in markdown_table(plain) and "BARN score" in markdown_table(plain)
+
+
+def test_records_from_before_the_social_keys_still_read() -> None:
+    record = EpisodeRecord("iapf", "x", 1, True, False, False, 5, 1.0, 1.0, 0.5, 0.3, 0.1, {})
+    old = {key: value for key, value in record.to_dict().items()
+           if key not in ("social", "barn_score")}
+    back = EpisodeRecord.from_dict(old)
+    assert back.social is None and math.isnan(back.barn_score)
+    assert back.to_dict()["barn_score"] is None
+    with pytest.raises(ValueError, match="social: expected a dict or null, got list"):
+        EpisodeRecord.from_dict({**record.to_dict(), "social": [1.0]})
