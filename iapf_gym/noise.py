@@ -28,17 +28,22 @@ the env spawns a child of its generator's seed sequence (``np_random.bit_generat
 and takes a 64-bit episode key from it, so the scenarios drawn by ``np_random`` are the same
 with and without noise. Each beam's randomness at each step is then one 64-bit counter-based
 hash (splitmix64) of the episode key, the step and the beam, cut into four 16-bit fields: the
-Gaussian error (an index into a table of the 65,536 standard-normal quantiles
-``ndtri((i + 0.5) / 65536)``, rescaled to unit variance: a normal truncated at 4.3 sigma), the
-dropout and spurious draws (uniform on multiples of 1/65,536, so probabilities count in those
-steps) and the spurious range. Pure integer arithmetic and a table look-up: the same bits for
-env ``i`` of a vector env as for a single env with the same seed, whatever the batch, and the
-whole batch in a few array operations (a generator call per env and step would cost more than
-the step; measured, the "realistic" preset adds about 10% to a 64-env vector step).
+Gaussian error (its low 12 bits index a table of the 4,096 standard-normal quantiles
+``ndtri((i + 0.5) / 4096)``, rescaled to unit variance: a normal truncated at 3.4 sigma; 32 KB,
+which stays in the cache, where a 65,536-entry table missed it on most beams and cost four times
+as much), the dropout and spurious draws (uniform on multiples of 1/65,536, so probabilities
+count in those steps) and the spurious range. Pure integer arithmetic and a table look-up: the
+same bits for env ``i`` of a vector env as for a single env with the same seed, whatever the
+batch. A numba loop does it in one pass when numba is installed, numpy otherwise, both the
+same bits (tested); a generator call per env and step would cost more than the step. Measured
+(``iapf-nav bench env --noise``, ``docs/noise.md``): the "realistic" preset adds about 10% to a
+64-env vector step.
 """
 
 from __future__ import annotations
 
+import functools
+import importlib.util
 import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
@@ -58,8 +63,10 @@ _SHIFT_16, _SHIFT_27, _SHIFT_30, _SHIFT_31, _SHIFT_32, _SHIFT_48 = (
     np.uint64(16), np.uint64(27), np.uint64(30), np.uint64(31), np.uint64(32), np.uint64(48))
 _FIELD = np.uint64(0xFFFF)  # one 16-bit field of a hash
 _LEVELS = 1 << 16
-#: the standard-normal quantiles at (i + 0.5) / 65536, rescaled to unit variance
-_NORMAL_TABLE = ndtri((np.arange(_LEVELS) + 0.5) / _LEVELS)
+_NORMAL_LEVELS = 1 << 12  # the Gaussian's table: 12 bits of the first field
+_NORMAL_FIELD = np.uint64(_NORMAL_LEVELS - 1)
+#: the standard-normal quantiles at (i + 0.5) / 4096, rescaled to unit variance
+_NORMAL_TABLE = ndtri((np.arange(_NORMAL_LEVELS) + 0.5) / _NORMAL_LEVELS)
 _NORMAL_TABLE /= np.sqrt(np.mean(_NORMAL_TABLE * _NORMAL_TABLE))
 _ACTUATION_STREAM = np.uint64(1 << 63)  # keeps the actuation counters apart from the lidar's
 #: the name of exact sensing / actuation: as ``None``, but given, so it overrides a scenario's key
@@ -224,23 +231,51 @@ def _fraction(field: np.ndarray) -> np.ndarray:
     return (field.astype(np.float64) + 0.5) * (1.0 / _LEVELS)
 
 
+NOISE_BACKENDS = ("auto", "numpy", "numba")
+
+
+@functools.cache
+def _numba_available() -> bool:
+    return importlib.util.find_spec("numba") is not None
+
+
+def _use_numba(backend: str) -> bool:
+    if backend not in NOISE_BACKENDS:
+        raise ValueError(f"backend: expected one of {list(NOISE_BACKENDS)}, got {backend!r}")
+    if backend == "numpy":
+        return False
+    available = _numba_available()
+    if backend == "numba" and not available:
+        raise ImportError("backend 'numba': numba is not installed; install it with: "
+                          "pip install 'iapf-gym[fast]'", name="numba")
+    return available
+
+
 def apply_sensor_noise(ranges: np.ndarray, noise: SensorNoise, keys: np.ndarray,
-                       steps: np.ndarray, max_range: float) -> np.ndarray:
+                       steps: np.ndarray, max_range: float, backend: str = "auto"
+                       ) -> np.ndarray:
     """Noisy ranges (N, n_beams) from true ``ranges`` (N, n_beams) [m], a new array.
 
     :param keys: (N,) uint64 episode keys (:func:`episode_key`).
     :param steps: (N,) the step each scan belongs to (0 at reset).
     :param max_range: [m] the "no return" reading (a true range of ``max_range`` or more is
         no return).
+    :param backend: ``"numpy"``, ``"numba"`` (a compiled loop: one pass, no temporaries) or
+        ``"auto"`` (numba when installed); both give the same bits (tested).
     """
     ranges = np.asarray(ranges, dtype=np.float64)
     n_envs, n_beams = ranges.shape
+    if _use_numba(backend):
+        out = np.empty_like(ranges)
+        _sensor_kernel()(ranges, _contiguous(keys, np.uint64), _contiguous(steps, np.int64),
+                         *_sensor_plan(noise), float(max_range), out)
+        return out
     counters = (np.asarray(steps, dtype=np.uint64).reshape(n_envs, 1) * np.uint64(n_beams)
                 + np.arange(n_beams, dtype=np.uint64)[None, :])
     z = _hash(np.asarray(keys, dtype=np.uint64).reshape(n_envs, 1), counters)
     no_return = ranges >= max_range
     if noise.range_std:
-        out = ranges + _scaled_table(noise.range_std)[(z & _FIELD).astype(np.intp)]
+        out = ranges + _scaled_table(noise.range_std)[(z & _NORMAL_FIELD).astype(np.intp)]
         np.clip(out, 0.0, max_range, out=out)
     else:
         out = ranges.copy()
@@ -253,6 +288,23 @@ def apply_sensor_noise(ranges: np.ndarray, noise: SensorNoise, keys: np.ndarray,
             out[spurious] = _fraction(z[spurious] >> _SHIFT_48) * np.minimum(
                 ranges[spurious], max_range)
     return out
+
+
+def _contiguous(array: Any, dtype: type) -> np.ndarray:
+    """``array`` as a C-contiguous array of ``dtype``, copied only when it is not one (the
+    kernels' arguments; a step's few microseconds count at 64 envs)."""
+    if isinstance(array, np.ndarray) and array.dtype == dtype and array.flags.c_contiguous:
+        return array
+    return np.ascontiguousarray(array, dtype=dtype)
+
+
+@functools.lru_cache(maxsize=64)
+def _sensor_plan(noise: SensorNoise) -> tuple[np.ndarray, bool, np.uint64, np.uint64]:
+    """The sensor kernel's per-model arguments: the scaled table, whether to use it, the
+    dropout and spurious thresholds."""
+    table = _scaled_table(noise.range_std) if noise.range_std else _NORMAL_TABLE
+    return (table, bool(noise.range_std), _threshold(noise.dropout),
+            _threshold(noise.spurious))
 
 
 _SCALED: dict[float, np.ndarray] = {}
@@ -269,16 +321,90 @@ def _scaled_table(std: float) -> np.ndarray:
 
 
 def apply_actuation_noise(commands: np.ndarray, noise: ActuationNoise, keys: np.ndarray,
-                          steps: np.ndarray, diff: bool) -> np.ndarray:
+                          steps: np.ndarray, diff: bool, backend: str = "auto") -> np.ndarray:
     """Perturbed commands (N, 2), a new array: (v, w) for ``diff``, else (vx, vy).
 
     :param keys: (N,) uint64 episode keys; :param steps: (N,) the step the command is for.
+    :param backend: as :func:`apply_sensor_noise`'s.
     """
     commands = np.asarray(commands, dtype=np.float64)
     n_envs = commands.shape[0]
+    if _use_numba(backend):
+        out = np.empty((n_envs, 2))
+        _actuation_kernel()(_contiguous(commands, np.float64), _contiguous(keys, np.uint64),
+                            _contiguous(steps, np.int64), _NORMAL_TABLE,
+                            noise.linear, noise.angular if diff else noise.linear, out)
+        return out
     counters = (np.asarray(steps, dtype=np.uint64).reshape(n_envs, 1) * np.uint64(2)
                 + np.array([0, 1], dtype=np.uint64)[None, :]) | _ACTUATION_STREAM
     z = _hash(np.asarray(keys, dtype=np.uint64).reshape(n_envs, 1), counters)
-    normal = _NORMAL_TABLE[(z & _FIELD).astype(np.intp)]  # (N, 2)
+    normal = _NORMAL_TABLE[(z & _NORMAL_FIELD).astype(np.intp)]  # (N, 2)
     relative = np.array([noise.linear, noise.angular if diff else noise.linear])
     return commands + relative[None, :] * np.abs(commands) * normal
+
+
+# -- the compiled loops: the numpy arithmetic above, element by element, the same bits --------
+def _sensor_loops(ranges: np.ndarray, keys: np.ndarray, steps: np.ndarray, table: np.ndarray,
+                  use_table: bool, dropout: np.uint64, spurious: np.uint64, max_range: float,
+                  out: np.ndarray) -> None:
+    n_envs, n_beams = ranges.shape
+    field = np.uint64(0xFFFF)
+    for env in range(n_envs):
+        key = keys[env]
+        first = np.uint64(steps[env]) * np.uint64(n_beams) + np.uint64(1)
+        for beam in range(n_beams):
+            z = key + (first + np.uint64(beam)) * _GOLDEN  # _hash, written out
+            z ^= z >> _SHIFT_30
+            z *= _MIX_1
+            z ^= z >> _SHIFT_27
+            z *= _MIX_2
+            z ^= z >> _SHIFT_31
+            truth = ranges[env, beam]
+            value = truth
+            if use_table:
+                value = min(max(truth + table[np.intp(z & _NORMAL_FIELD)], 0.0), max_range)
+            if truth >= max_range or ((z >> _SHIFT_16) & field) < dropout:
+                value = max_range
+            if ((z >> _SHIFT_32) & field) < spurious:
+                value = ((np.float64(z >> _SHIFT_48) + 0.5) * (1.0 / _LEVELS)) * min(
+                    truth, max_range)
+            out[env, beam] = value
+
+
+def _actuation_loops(commands: np.ndarray, keys: np.ndarray, steps: np.ndarray,
+                     table: np.ndarray, first_relative: float, second_relative: float,
+                     out: np.ndarray) -> None:
+    for env in range(commands.shape[0]):
+        for part in range(2):
+            counter = (np.uint64(steps[env]) * np.uint64(2) + np.uint64(part)) | _ACTUATION_STREAM
+            z = keys[env] + (counter + np.uint64(1)) * _GOLDEN
+            z ^= z >> _SHIFT_30
+            z *= _MIX_1
+            z ^= z >> _SHIFT_27
+            z *= _MIX_2
+            z ^= z >> _SHIFT_31
+            relative = first_relative if part == 0 else second_relative
+            command = commands[env, part]
+            out[env, part] = command + relative * abs(command) * table[
+                np.intp(z & _NORMAL_FIELD)]
+
+
+_KERNELS: dict[str, Any] = {}
+
+
+def _compiled(loops: Any) -> Any:
+    """``loops`` compiled by numba (once per process, cached on disk by numba)."""
+    kernel = _KERNELS.get(loops.__name__)
+    if kernel is None:
+        import numba
+
+        kernel = _KERNELS[loops.__name__] = numba.njit(cache=True, nogil=True)(loops)
+    return kernel
+
+
+def _sensor_kernel() -> Any:
+    return _compiled(_sensor_loops)
+
+
+def _actuation_kernel() -> Any:
+    return _compiled(_actuation_loops)

@@ -228,6 +228,8 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._actuation_table: list[Any] = [None]
         self._sensor_ids = np.zeros(n, dtype=np.int64)
         self._actuation_ids = np.zeros(n, dtype=np.int64)
+        self._sensor_common = 0  # the id every env shares (0: none has noise), -1: they differ
+        self._actuation_common = 0
         self._noise_keys = np.zeros(n, dtype=np.uint64)
         self._slot_counts = np.zeros(0, dtype=np.int64)
         self._renderers: list[Any] = [None] * n
@@ -328,7 +330,7 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                             None)
             self._fit_obstacle_arrays()
             self._ended[:] = False
-        if self._actuation_ids.any():
+        if self._actuation_common:
             commands = self._actuated(commands)
         distance_before = self._distance
         active = None
@@ -471,6 +473,8 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                                                  self._actuation_setting)
         self._sensor_ids[index] = _table_index(self._sensor_table, sensor)
         self._actuation_ids[index] = _table_index(self._actuation_table, actuation)
+        self._sensor_common = _common(self._sensor_ids)
+        self._actuation_common = _common(self._actuation_ids)
         if sensor is not None or actuation is not None:  # as the single env, after the draws
             self._noise_keys[index] = episode_key(rng)
         moving = [o for o in scenario.obstacles if o.moving]
@@ -799,15 +803,17 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         """The ranges the robots of ``indices`` (all for None) read: ``ranges`` itself where
         no episode has sensor noise, else a new array, each env's rows by its own model, key
         and step (row by row the single env's numbers, whatever the batch)."""
+        max_range = self.lidar.max_range
+        if indices is None and self._sensor_common >= 0:  # one model (or none) for all
+            if not self._sensor_common:
+                return ranges
+            return apply_sensor_noise(ranges, self._sensor_table[self._sensor_common],
+                                      self._noise_keys, self._elapsed, max_range)
         ids = self._sensor_ids if indices is None else self._sensor_ids[indices]
         if not ids.any():
             return ranges
         keys = self._noise_keys if indices is None else self._noise_keys[indices]
         steps = self._elapsed if indices is None else self._elapsed[indices]
-        max_range = self.lidar.max_range
-        first = int(ids[0])
-        if first and (ids == first).all():  # one model for the batch: one call
-            return apply_sensor_noise(ranges, self._sensor_table[first], keys, steps, max_range)
         out = ranges.copy()
         for model_id in np.unique(ids[ids > 0]):
             rows = np.flatnonzero(ids == model_id)
@@ -818,6 +824,9 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def _actuated(self, commands: np.ndarray) -> np.ndarray:
         """The commands the robots get: each env's through its actuation noise (step index:
         its elapsed steps), the others' unchanged (see :func:`iapf_gym.episode.actuate`)."""
+        if self._actuation_common > 0:  # one model for the batch: one call
+            return episode.actuate(commands, self._actuation_table[self._actuation_common],
+                                   self._noise_keys, self._elapsed, self.world_config)
         ids = self._actuation_ids
         out = commands.copy()
         for model_id in np.unique(ids[ids > 0]):
@@ -847,6 +856,12 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             raise ValueError(f"index: expected an env index in [0, {self.num_envs - 1}], got "
                              f"{index!r}")
         return int(index)
+
+
+def _common(ids: np.ndarray) -> int:
+    """The id every env has, or -1 when they differ."""
+    first = int(ids[0])
+    return first if (ids == first).all() else -1
 
 
 def _table_index(table: list[Any], model: Any) -> int:

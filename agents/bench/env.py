@@ -203,6 +203,57 @@ def bench_kinematics(env_id: str = "IAPF-Nav-v0", num_envs: int = 64, steps: int
             "diff_over_holonomic": medians["diff"] / medians["holonomic"]}
 
 
+#: the noise the bench times against none (issue 20's target: at most 10% slower at 64 envs)
+NOISE_SETTINGS: dict[str, dict[str, Any]] = {
+    "sensor": {"sensor_noise": "realistic"},
+    "sensor_actuation": {"sensor_noise": "realistic", "actuation_noise": "realistic"},
+}
+
+
+def bench_noise(env_id: str = "IAPF-Nav-v0", num_envs: int = 64, steps: int = 20_000,
+                repeats: int = 5, seed: int = 0, preset: str = "realistic",
+                env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Env-steps/s of the native vector env without noise, with ``sensor_noise=preset`` and
+    with both noises at ``preset`` (issue 20), in one run: alternating rounds of about
+    ``steps`` env-steps each after an untimed warm-up, the same actions, medians, and
+    ``<setting>_over_none`` (the target: >= 1 / 1.1).
+
+    :param env_kwargs: further kwargs for every env (``kinematics="diff"``, ...).
+    """
+    if steps < 1 or repeats < 1 or num_envs < 1:
+        raise ValueError(f"steps, repeats and num_envs: expected positive integers, got "
+                         f"{steps}, {repeats}, {num_envs}")
+    base = dict(env_kwargs or {})
+    rng = np.random.default_rng(seed)
+    count = max(math.ceil(steps / num_envs), MIN_VECTOR_STEPS)
+    actions = rng.uniform(-1.0, 1.0, size=(count, num_envs, 2)).astype(np.float32)
+    settings = {"none": {}, **{name: {key: preset for key in kwargs}
+                               for name, kwargs in NOISE_SETTINGS.items()}}
+    runners: dict[str, Callable[[int], float]] = {}
+    closers: list[Any] = []
+    for name, kwargs in settings.items():
+        env = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
+                           **{**base, **kwargs})
+        closers.append(env)
+        runners[name] = _vector_runner(env, actions, seed)
+    rates: dict[str, list[float]] = {name: [] for name in runners}
+    for run in runners.values():
+        run(max(count, 300))
+    for _ in range(repeats):
+        for name, run in runners.items():
+            rates[name].append(run(count))
+    for env in closers:
+        env.close()
+    medians = {name: statistics.median(values) for name, values in rates.items()}
+    result: dict[str, Any] = {"env_id": env_id, "num_envs": num_envs, "steps": steps,
+                              "repeats": repeats, "preset": preset, "env_kwargs": base}
+    for name, value in medians.items():
+        result[f"{name}_steps_per_s"] = value
+    for name in NOISE_SETTINGS:
+        result[f"{name}_over_none"] = medians[name] / medians["none"]
+    return result
+
+
 if __name__ == "__main__":  # python -m agents.bench.env --kinematics [--num-envs 64]
     import argparse
     import json

@@ -115,3 +115,31 @@ def test_parse_presets_dicts_and_off() -> None:
     assert parse_actuation_noise("realistic") == ActuationNoise(0.03, 0.03)
     with pytest.raises(ValueError, match="at most 1"):
         parse_actuation_noise({"linear": 2.0})
+
+
+@pytest.mark.parametrize("noise", [SENSOR_PRESETS["realistic"], SENSOR_PRESETS["harsh"],
+                                   SensorNoise(range_std=3.0, dropout=0.5, spurious=0.5),
+                                   SensorNoise(spurious=0.2)], ids=str)
+def test_numba_and_numpy_backends_give_the_same_bits(noise: SensorNoise) -> None:
+    pytest.importorskip("numba")
+    rng = np.random.default_rng(5)
+    ranges = rng.uniform(0.0, 6.0, size=(37, 19))  # beyond max_range too: no return
+    ranges[0, 0] = 0.0
+    keys = rng.integers(0, 2**63, size=37, dtype=np.uint64) * np.uint64(2)
+    steps = rng.integers(0, 10**7, size=37)
+    sensed = [apply_sensor_noise(ranges, noise, keys, steps, MAX_RANGE, backend=backend)
+              for backend in ("numpy", "numba")]
+    assert sensed[0].tobytes() == sensed[1].tobytes()
+    commands = rng.uniform(-2.0, 2.0, size=(37, 2))
+    for diff in (False, True):
+        applied = [apply_actuation_noise(commands, ActuationNoise(0.1, 0.3), keys, steps, diff,
+                                         backend=backend) for backend in ("numpy", "numba")]
+        assert applied[0].tobytes() == applied[1].tobytes()
+        assert not np.array_equal(applied[0], commands)
+
+
+def test_off_and_unknown_backends() -> None:
+    assert parse_sensor_noise("none") is None and parse_actuation_noise("none") is None
+    with pytest.raises(ValueError, match="backend: expected one of"):
+        apply_sensor_noise(np.ones((1, 2)), SENSOR_PRESETS["harsh"], np.zeros(1, np.uint64),
+                           np.zeros(1), MAX_RANGE, backend="cuda")
