@@ -68,6 +68,37 @@ _SEED = _integer(0)
 _COUNT = _integer(1)
 
 
+def _env_kwarg(text: str) -> tuple[str, object]:
+    """An argparse type: ``KEY=VALUE`` as ``(key, value)``, the value parsed as JSON where it
+    parses, else the text (``sensor_noise=realistic`` and ``kinematics="diff"`` give strings);
+    the names and values are checked when the command runs
+    (:func:`iapf_gym.env_kwargs.check_env_kwargs`)."""
+    key, separator, raw = text.partition("=")
+    key = key.strip()
+    if not separator or not key.isidentifier():
+        raise argparse.ArgumentTypeError(
+            f"expected KEY=VALUE (e.g. sensor_noise=realistic), got {text!r}")
+    try:
+        return key, json.loads(raw)
+    except ValueError:
+        return key, raw
+
+
+def _add_env_kwarg(parser: argparse.ArgumentParser, what: str) -> None:
+    parser.add_argument("--env-kwarg", action="append", type=_env_kwarg, default=None,
+                        metavar="KEY=VALUE",
+                        help=f"pass KEY=VALUE to {what} (the value JSON where it parses), e.g. "
+                             f"sensor_noise=realistic, 'sensor_noise={{\"range_std\":0.05}}' "
+                             f"or kinematics=diff; repeatable")
+
+
+def _env_kwargs(args: argparse.Namespace) -> dict[str, object]:
+    """The command's ``--env-kwarg`` pairs, checked (names, values: one env is built)."""
+    from iapf_gym.env_kwargs import check_env_kwargs
+
+    return check_env_kwargs(args.env_kwarg or [])
+
+
 def _print_result(result: dict[str, object], as_json: bool) -> None:
     if as_json:
         print(json.dumps(result, indent=2))
@@ -78,7 +109,17 @@ def _print_result(result: dict[str, object], as_json: bool) -> None:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    if args.target == "env" and args.vector:
+    env_kwargs = _env_kwargs(args)
+    if env_kwargs and not (args.target == "env" and args.noise):
+        raise ValueError("--env-kwarg: expected it with 'env --noise' (the other benchmarks "
+                         "time the default envs), got it without")
+    if args.target == "env" and args.noise:
+        from agents.bench.env import bench_noise
+
+        result = bench_noise(env_id=args.env, num_envs=(args.num_envs or [64])[0],
+                             steps=args.steps, repeats=args.repeats or 5, preset=args.noise,
+                             env_kwargs=env_kwargs)
+    elif args.target == "env" and args.vector:
         from agents.bench.env import VECTOR_SIZES, bench_vector_env
 
         result = bench_vector_env(num_envs=args.num_envs or VECTOR_SIZES, steps=args.steps,
@@ -108,7 +149,7 @@ def add_bench(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[t
     parser.add_argument("--repeats", type=_COUNT, default=None,
                         help="runs per env, medians reported (default: env 5, train 1)")
     parser.add_argument("--n-beams", type=_COUNT, default=32, help="lidar beams (env)")
-    parser.add_argument("--env", default="IAPF-Nav-v0", help="env id (train)")
+    parser.add_argument("--env", default="IAPF-Nav-v0", help="env id (train; env --noise)")
     parser.add_argument("--timesteps", type=_COUNT, default=1_000_000,
                         help="env steps per training command and for the env alone (train)")
     parser.add_argument("--guided", action="store_true",
@@ -116,7 +157,11 @@ def add_bench(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[t
     parser.add_argument("--vector", action="store_true",
                         help="the vector envs: native, sync and CartPole's at each N (env)")
     parser.add_argument("--num-envs", type=_COUNT, nargs="+", default=None, metavar="N",
-                        help="vector sizes (env --vector: 1 16 64 256)")
+                        help="vector sizes (env --vector: 1 16 64 256; env --noise: 64)")
+    parser.add_argument("--noise", choices=["realistic", "harsh"], default=None,
+                        help="env: the native vector env with sensor_noise (and both noises) "
+                             "at this preset against none, on --env, --num-envs N")
+    _add_env_kwarg(parser, "the envs of env --noise")
     parser.set_defaults(handler=_bench)
 
 
@@ -152,7 +197,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     from agents.evaluation.harness import evaluate_command
 
     evaluate_command(args.policy, args.scenario, args.episodes, args.seed, args.workers,
-                     args.backend, args.json, progress=not args.no_progress)
+                     args.backend, args.json, progress=not args.no_progress,
+                     env_kwargs=_env_kwargs(args))
     return 0
 
 
@@ -173,6 +219,7 @@ def add_evaluate(subparsers: argparse._SubParsersAction) -> None:  # type: ignor
     parser.add_argument("--json", default=None, metavar="OUT.json",
                         help="write the records (checked before the first episode; atomic)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_env_kwarg(parser, "every env (gym.make)")
     parser.set_defaults(handler=_evaluate)
 
 
@@ -182,7 +229,8 @@ def _compare(args: argparse.Namespace) -> int:
     models = None if args.no_learned else args.models or DEFAULT_MODELS
     return compare_command(args.out, args.episodes, args.seed, args.workers, args.backend,
                            args.policy, progress=not args.no_progress,
-                           search=args.search_figure3, tier=args.tier, models=models)
+                           search=args.search_figure3, tier=args.tier, models=models,
+                           env_kwargs=_env_kwargs(args))
 
 
 def add_compare(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -213,13 +261,15 @@ def add_compare(subparsers: argparse._SubParsersAction) -> None:  # type: ignore
     parser.add_argument("--search-figure3", action="store_true",
                         help="rerun the search for the Figure 3 setting and print it")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_env_kwarg(parser, "every env, Figure 3's too")
     parser.set_defaults(handler=_compare)
 
 
 def _render(args: argparse.Namespace) -> int:
     from agents.evaluation.render import render_command
 
-    render_command(args.policy, args.scenario, args.seed, args.out, args.potential)
+    render_command(args.policy, args.scenario, args.seed, args.out, args.potential,
+                   env_kwargs=_env_kwargs(args))
     return 0
 
 
@@ -236,6 +286,7 @@ def add_render(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
                         help="FILE.png, FILE.gif or FILE.mp4 (MP4: the video extra)")
     parser.add_argument("--potential", action="store_true",
                         help="draw the APF potential (eq. 9) as a heat map")
+    _add_env_kwarg(parser, "the episode's env")
     parser.set_defaults(handler=_render)
 
 
@@ -244,6 +295,7 @@ def _train(args: argparse.Namespace) -> int:
     from agents.rl.train import train_ppo
 
     mixture = parse_env_mixture(args.env or ["IAPF-Nav-v0"])
+    env_kwargs = _env_kwargs(args)
     config = PPOConfig(guided=args.guided or args.residual or args.shield,
                        residual=args.residual, shield=args.shield,
                        frame_stack=args.frame_stack,
@@ -259,7 +311,7 @@ def _train(args: argparse.Namespace) -> int:
             progress_bar=not args.no_progress_bar,
             tensorboard_log=None if args.tensorboard_log == "" else args.tensorboard_log,
             evaluate=not args.no_eval, max_wall_s=args.max_wall_s, init=args.init,
-            command=args.command_line)
+            command=args.command_line, env_kwargs=env_kwargs)
     except (ValueError, FileNotFoundError) as error:  # a refusal: one line whatever it quotes
         return _fail("train", " ".join(str(error).split()), 2)
     except OSError as error:  # while writing (a full disk): the message says what was kept
@@ -315,6 +367,7 @@ def add_train(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[t
     parser.add_argument("--no-progress-bar", action="store_true")
     parser.add_argument("--max-wall-s", type=_positive_float, default=None,
                         help="stop after this many seconds of wall time")
+    _add_env_kwarg(parser, "every training and evaluation env")
     parser.set_defaults(handler=_train)
 
 

@@ -371,9 +371,8 @@ def _env_info(infos: Mapping[str, Any], index: int) -> dict[str, Any]:
 def _make_vector_env(suite: Suite, n: int) -> Any:
     from gymnasium.vector import AutoresetMode
 
-    kwargs: dict[str, Any] = {"scenario": suite.generator} if suite.generator else {}
     return gym.make_vec(suite.env_id, num_envs=n, vectorization_mode="vector_entry_point",
-                        autoreset_mode=AutoresetMode.DISABLED, **kwargs)
+                        autoreset_mode=AutoresetMode.DISABLED, **suite.make_kwargs())
 
 
 def run_batch(tasks: Sequence[EpisodeTask]) -> list[EpisodeResult]:

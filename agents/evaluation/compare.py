@@ -69,7 +69,7 @@ import io
 import json
 import math
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -95,6 +95,7 @@ from agents.evaluation.parallel import check_workers
 from agents.evaluation.social import SOCIAL_KEYS
 from agents.evaluation.stats import DIFFICULTY_AXES, success_by_difficulty
 from iapf_gym import ENV_IDS, GENERATORS, HARD_ENV_IDS
+from iapf_gym.env_kwargs import check_env_kwargs, env_kwargs_json
 from iapf_gym.scenario import Scenario
 
 __all__ = [
@@ -244,14 +245,17 @@ class Figure3Run:
 
 
 def compute_figure3(
-    setting: Figure3Setting = FIGURE3, workers: int | None = None, progress: bool = True
+    setting: Figure3Setting = FIGURE3, workers: int | None = None, progress: bool = True,
+    env_kwargs: Mapping[str, Any] | None = None,
 ) -> Figure3Run:
-    """Run APF and IAPF from both starts and draw the four panels; writes nothing."""
+    """Run APF and IAPF from both starts and draw the four panels; writes nothing.
+    ``env_kwargs``: for every env (``--env-kwarg``, checked by the caller)."""
     from agents.evaluation.plotting import Panel, figure3
 
     first, second = figure3_scenarios(setting)
     tasks = [
-        EpisodeTask(policy, _pinned(scenario), setting.seed, keep_trajectory=True)
+        EpisodeTask(policy, _pinned(scenario).with_env_kwargs(env_kwargs), setting.seed,
+                    keep_trajectory=True)
         for scenario in (first, second)
         for policy in ("apf", "iapf")
     ]
@@ -325,10 +329,12 @@ def run_benchmark(
     workers: int | None = None,
     backend: str = "local",
     progress: bool = True,
+    env_kwargs: Mapping[str, Any] | None = None,
 ) -> list[EpisodeResult]:
     """Every policy on every suite, ``episodes`` seeds each from ``seed``; ``policies``
-    defaults to :func:`default_policies` (every model in :data:`DEFAULT_MODELS`)."""
-    resolved = [suite for name in suites for suite in resolve_suite(name)]
+    defaults to :func:`default_policies` (every model in :data:`DEFAULT_MODELS`);
+    ``env_kwargs`` for every env (``--env-kwarg``, checked by the caller)."""
+    resolved = [suite for name in suites for suite in resolve_suite(name, env_kwargs)]
     chosen = default_policies() if policies is None else list(policies)
     tasks = make_tasks(chosen, resolved, episodes, seed)
     return evaluate(tasks, workers=workers, backend=backend, progress=progress)
@@ -376,7 +382,10 @@ def write_benchmark(
     markdown = atomic_write_text(
         out_dir / f"{name}.md",
         f"{kind}: {config.get('episodes')} episodes per suite and policy, seeds from "
-        f"{config.get('seed')} ({suites}). Rates with 95% Wilson intervals; path length, "
+        f"{config.get('seed')} ({suites})"
+        + (f", env kwargs `{json.dumps(config['env_kwargs'])}`" if config.get("env_kwargs")
+           else "")
+        + ". Rates with 95% Wilson intervals; path length, "
         "path / shortest, time to goal and smoothness over successful episodes; clearance "
         "over all episodes (negative: overlap at a collision).\n\n"
         + markdown_table(summaries) + "\n",
@@ -427,6 +436,7 @@ def compare_command(
     search: bool = False,
     tier: str = "standard",
     models: str | Path | None = DEFAULT_MODELS,
+    env_kwargs: Mapping[str, Any] | None = None,
 ) -> int:
     """The main job; prints the tables and where files went.
 
@@ -436,6 +446,9 @@ def compare_command(
     :data:`HARD_DEFAULT_EPISODES` (hard); given, it serves both. ``seed`` defaults to
     :data:`BENCHMARK_SEED`. ``policies`` defaults to :func:`default_policies` of ``models``
     (every learned model shipped in that folder; ``None``: the scripted policies only).
+
+    ``env_kwargs`` (``--env-kwarg``) go to every env, Figure 3's too, and into each JSON's
+    ``config`` and each table's heading.
 
     :raises ValueError: for an unknown tier, and whatever the checks before the first episode
         refuse (see the module docstring).
@@ -456,6 +469,7 @@ def compare_command(
     # Everything that can be refused is refused before the first episode: the numbers, the
     # policies (ppo: models loaded), the extras the suites and plots need, the output folder.
     check_workers(workers)
+    env_kwargs = check_env_kwargs(env_kwargs)
     make_tasks(chosen, [], standard_episodes if standard else hard_episodes, seed)
     if hard:
         _check_crowd(HARD_SUITES)
@@ -466,11 +480,12 @@ def compare_command(
     writes: list[Callable[[], list[Path]]] = []
     tables: list[tuple[str, list[EpisodeResult]]] = []
     if standard:
-        figure = compute_figure3(workers=workers, progress=progress)
+        figure = compute_figure3(workers=workers, progress=progress, env_kwargs=env_kwargs)
         results = run_benchmark(standard_episodes, chosen, SUITES, seed=seed, workers=workers,
-                                backend=backend, progress=progress)
+                                backend=backend, progress=progress, env_kwargs=env_kwargs)
         config = {"tier": "standard", "episodes": standard_episodes, "seed": seed,
                   "policies": chosen, "suites": list(SUITES), "workers": workers,
+                  "env_kwargs": env_kwargs_json(env_kwargs),
                   "backend": backend, "wall_s": round(time.perf_counter() - began, 1)}
         writes.append(lambda: write_figure3(figure, out_dir)
                       + write_benchmark(results, out_dir, config))
@@ -478,9 +493,11 @@ def compare_command(
     if hard:
         hard_began = time.perf_counter()
         hard_results = run_benchmark(hard_episodes, chosen, HARD_SUITES, seed=seed,
-                                     workers=workers, backend=backend, progress=progress)
+                                     workers=workers, backend=backend, progress=progress,
+                                     env_kwargs=env_kwargs)
         hard_config = {"tier": "hard", "episodes": hard_episodes, "seed": seed,
                        "policies": chosen, "suites": list(HARD_SUITES), "workers": workers,
+                       "env_kwargs": env_kwargs_json(env_kwargs),
                        "backend": backend,
                        "wall_s": round(time.perf_counter() - hard_began, 1)}
         bins = {"success_vs_difficulty": difficulty_bins(hard_results)}

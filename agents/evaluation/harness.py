@@ -84,6 +84,7 @@ from agents.evaluation.reference import ReferencePath, reference_path
 from agents.evaluation.social import SOCIAL_KEYS, barn_score, social_metrics
 from agents.evaluation.stats import Proportion, proportion
 from agents.rl.guided import GUIDE_MEMBER  # a constant: no torch
+from iapf_gym.env_kwargs import check_env_kwargs, env_kwargs_json
 from iapf_gym.scenario import Scenario
 
 __all__ = [
@@ -101,6 +102,7 @@ __all__ = [
     "evaluate",
     "evaluate_command",
     "exact_reference",
+    "freeze_env_kwargs",
     "learned_policy",
     "make_policy",
     "make_tasks",
@@ -312,21 +314,46 @@ class Suite:
     :param env_id: the registered env to make.
     :param generator: a generator name passed to the env as ``scenario=``, or ``None``.
     :param scenario_json: a pinned scenario's JSON text, or ``None``.
+    :param env_kwargs: further ``gym.make`` kwargs (``--env-kwarg``) as sorted ``(name, JSON
+        text)`` pairs, so that a suite stays hashable (:func:`freeze_env_kwargs`).
     """
 
     label: str
     env_id: str
     generator: str | None = None
     scenario_json: str | None = None
+    env_kwargs: tuple[tuple[str, str], ...] = ()
+
+    def make_kwargs(self) -> dict[str, Any]:
+        """The kwargs of ``gym.make(self.env_id, ...)`` (and of its native vector env)."""
+        kwargs = {name: json.loads(text) for name, text in self.env_kwargs}
+        if self.generator:
+            kwargs["scenario"] = self.generator
+        return kwargs
+
+    def with_env_kwargs(self, env_kwargs: Mapping[str, Any] | None) -> Suite:
+        """This suite with ``env_kwargs`` (checked before, :func:`iapf_gym.env_kwargs.
+        check_env_kwargs`) for every env it makes."""
+        return dataclasses.replace(self, env_kwargs=freeze_env_kwargs(env_kwargs))
 
 
-def resolve_suite(source: str) -> list[Suite]:
+def freeze_env_kwargs(env_kwargs: Mapping[str, Any] | None) -> tuple[tuple[str, str], ...]:
+    """Env kwargs as sorted ``(name, JSON text)`` pairs (a model such as ``SensorNoise`` as its
+    dict), the form :class:`Suite` keeps."""
+    return tuple(sorted((name, json.dumps(value, sort_keys=True))
+                        for name, value in env_kwargs_json(env_kwargs or {}).items()))
+
+
+def resolve_suite(source: str, env_kwargs: Mapping[str, Any] | None = None) -> list[Suite]:
     """The suites a ``--scenario`` argument names: an env id, a generator, a JSON file or a folder
-    of JSON files (one suite per file, sorted by name).
+    of JSON files (one suite per file, sorted by name); ``env_kwargs`` (checked by the caller)
+    go to every env they make.
 
     :raises FileNotFoundError: for a path that does not exist.
     :raises ValueError: for a malformed scenario file or a name that is none of the above.
     """
+    if env_kwargs:
+        return [suite.with_env_kwargs(env_kwargs) for suite in resolve_suite(source)]
     env_id = source.split(":", 1)[1] if source.startswith("iapf_gym:") else source
     if env_id in iapf_gym.ENV_IDS or (env_id in gym.registry and env_id.startswith("IAPF-")):
         return [Suite(label=env_id, env_id=env_id)]
@@ -527,8 +554,7 @@ def social_and_barn(scenario: Scenario, trajectory: np.ndarray, movers: Sequence
 
 
 def _make_env(suite: Suite) -> gym.Env:
-    kwargs = {"scenario": suite.generator} if suite.generator else {}
-    return gym.make(suite.env_id, **kwargs)
+    return gym.make(suite.env_id, **suite.make_kwargs())
 
 
 def run_episode(task: EpisodeTask) -> EpisodeResult:
@@ -874,14 +900,17 @@ def evaluate_command(
     backend: str = "local",
     json_path: str | None = None,
     progress: bool = True,
+    env_kwargs: Mapping[str, Any] | None = None,
 ) -> list[EpisodeResult]:
     """``iapf-nav evaluate``: run, print the summary table, optionally write the JSON.
 
-    Everything is validated before the first episode runs: the scenario sources, the policies
-    (``ppo:`` models loaded), the numbers, and the JSON path (:mod:`agents.evaluation.outputs`),
-    which is then written atomically.
+    Everything is validated before the first episode runs: the scenario sources, the env
+    kwargs (``--env-kwarg``, for every env), the policies (``ppo:`` models loaded), the
+    numbers, and the JSON path (:mod:`agents.evaluation.outputs`), which is then written
+    atomically; its ``config`` names the env kwargs.
     """
-    suites = [suite for source in scenarios for suite in resolve_suite(source)]
+    env_kwargs = check_env_kwargs(env_kwargs)
+    suites = [suite for source in scenarios for suite in resolve_suite(source, env_kwargs)]
     if not suites:
         raise ValueError("expected at least one --scenario, got none")
     check_workers(workers)
@@ -894,7 +923,7 @@ def evaluate_command(
     print(markdown_table(summarize(results)))
     if json_path is not None:
         config = {"policies": list(policies), "scenarios": list(scenarios),
-                  "episodes": episodes, "seed": seed}
+                  "episodes": episodes, "seed": seed, "env_kwargs": env_kwargs_json(env_kwargs)}
         out = write_json(json_path, results, {"config": config})
         print(f"wrote {len(results)} episode records to {out}")
     return results

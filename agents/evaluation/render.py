@@ -9,7 +9,9 @@ beneath. The output is written atomically (:mod:`agents.evaluation.outputs`).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 from agents.evaluation.harness import (
     EpisodeResult,
@@ -20,6 +22,7 @@ from agents.evaluation.harness import (
     run_episode,
 )
 from agents.evaluation.outputs import atomic_write, check_output_file
+from iapf_gym.env_kwargs import check_env_kwargs
 
 __all__ = ["render_command", "render_episode"]
 
@@ -53,12 +56,14 @@ def render_episode(result: EpisodeResult, out: Path, potential: bool = False,
 
 
 def render_command(policy: str, scenario: str, seed: int, out: str,
-                   potential: bool = False) -> Path:
+                   potential: bool = False, env_kwargs: Mapping[str, Any] | None = None
+                   ) -> Path:
     """Run one episode of ``policy`` on ``scenario`` (env id, generator or JSON file) with
     ``seed`` and draw it to ``out``; prints the outcome.
 
     Everything (the output path and what its format needs, the policy, the scenario, the
-    seed) is checked before the episode runs; the file is written atomically.
+    seed, the env kwargs ``--env-kwarg`` for its env) is checked before the episode runs; the
+    file is written atomically.
     """
     path = Path(out)
     if path.suffix.lower() not in SUFFIXES:
@@ -69,7 +74,7 @@ def render_command(policy: str, scenario: str, seed: int, out: str,
         require_mp4_writer()
     seed = check_seed(seed)
     check_policy_spec(policy)
-    suites = resolve_suite(scenario)
+    suites = resolve_suite(scenario, check_env_kwargs(env_kwargs))
     if len(suites) != 1:
         raise ValueError(f"expected one scenario to render, got {len(suites)} from {scenario}")
     check_output_file(path, "--out", SUFFIXES)

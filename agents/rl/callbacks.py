@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
@@ -76,13 +77,16 @@ class HeldOutEval(BaseCallback):
     ``best_path``.
 
     ``env_id`` may be several ids (a mixture's suites): each is evaluated on ``seeds`` and the
-    rates are over all those episodes. ``guide_params``: a guided model's layer."""
+    rates are over all those episodes. ``guide_params``: a guided model's layer;
+    ``env_kwargs``: passed to every evaluation env (the training envs' own)."""
 
     def __init__(self, env_id: str | Sequence[str], seeds: Sequence[int], eval_freq: int,
                  best_path: Path | None = None,
                  guide_params: GlobalLayerParams | None = None, residual: bool = False,
-                 meta: PolicyMeta | None = None, shield: ShieldParams | None = None) -> None:
+                 meta: PolicyMeta | None = None, shield: ShieldParams | None = None,
+                 env_kwargs: Mapping[str, Any] | None = None) -> None:
         super().__init__()
+        self.env_kwargs = dict(env_kwargs or {})
         self.shield = shield
         self.env_ids = (env_id,) if isinstance(env_id, str) else tuple(env_id)
         self.guide_params = guide_params
@@ -112,7 +116,8 @@ class HeldOutEval(BaseCallback):
         start = time.perf_counter()
         outcomes = [outcome for env_id in self.env_ids for outcome in evaluate_model(
             self.model, env_id, self.seeds, guide_params=self.guide_params,
-            residual=self.residual, meta=self.meta, shield=self.shield)]
+            residual=self.residual, meta=self.meta, shield=self.shield,
+            env_kwargs=self.env_kwargs)]
         summary = rates(outcomes)
         summary = {"timesteps": int(self.num_timesteps), **summary,
                    "wall_s": start - getattr(self, "_start", start),

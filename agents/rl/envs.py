@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import functools
 import importlib
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -48,15 +48,17 @@ def _as_mixture(env_id: EnvSpec) -> tuple[tuple[str, float], ...]:
 
 
 def _env_factory(env_id: str, config: PPOConfig | None = None,
-                 guide_params: GlobalLayerParams | None = None) -> Callable[[], gym.Env]:
-    """A training env: ``env_id`` with ``config``'s reward shaping (none if ``None``), and the
-    guide entries outermost if ``config.guided`` (layer ``guide_params``)."""
+                 guide_params: GlobalLayerParams | None = None,
+                 env_kwargs: Mapping[str, Any] | None = None) -> Callable[[], gym.Env]:
+    """A training env: ``env_id`` with ``env_kwargs`` and ``config``'s reward shaping (none if
+    ``None``), and the guide entries outermost if ``config.guided`` (layer ``guide_params``)."""
+    kwargs = dict(env_kwargs or {})
 
     def make() -> gym.Env:
         importlib.import_module("iapf_gym")  # a fresh worker process must register the envs
         if config is None:
-            return gym.make(env_id)
-        env = gym.make(env_id, reward_weights=iapf_gym.RewardWeights(
+            return gym.make(env_id, **kwargs)
+        env = gym.make(env_id, **kwargs, reward_weights=iapf_gym.RewardWeights(
             collision=config.collision_weight))
         if config.proximity_weight > 0:
             env = ProximityPenalty(env, config.proximity_weight, config.proximity_margin,
@@ -73,7 +75,8 @@ def _env_factory(env_id: str, config: PPOConfig | None = None,
 
 def make_vec_env(env_id: EnvSpec, n_envs: int, seed: int, vec_env: str = "native",
                  config: PPOConfig | None = None,
-                 guide_params: GlobalLayerParams | None = None) -> VecEnv:
+                 guide_params: GlobalLayerParams | None = None,
+                 env_kwargs: Mapping[str, Any] | None = None) -> VecEnv:
     """``n_envs`` copies of ``env_id`` behind ``VecMonitor``, seeded by the training scheme
     (env ``i`` first resets with :func:`agents.rl.config.training_seed` ``+ i``).
 
@@ -89,7 +92,9 @@ def make_vec_env(env_id: EnvSpec, n_envs: int, seed: int, vec_env: str = "native
         ids only), ``"dummy"`` (single envs in this process) or ``"subproc"`` (a process per
         env).
     :param config: its reward shaping (``collision_weight``, ``proximity_*``) is applied to
-        these training envs; ``None``: the unmodified env. Evaluation never uses it."""
+        these training envs; ``None``: the unmodified env. Evaluation never uses it.
+    :param env_kwargs: passed to every env, on top of each id's registered kwargs
+        (``sensor_noise``, ``kinematics``, ...: ``iapf-nav train --env-kwarg``)."""
     if vec_env not in VEC_ENV_KINDS:
         raise ValueError(f"vec_env: expected one of {list(VEC_ENV_KINDS)}, got {vec_env!r}")
     if not isinstance(n_envs, int) or isinstance(n_envs, bool) or n_envs < 1:
@@ -105,7 +110,7 @@ def make_vec_env(env_id: EnvSpec, n_envs: int, seed: int, vec_env: str = "native
                          f"sampler per worker), got {vec_env!r}")
     venv: VecEnv
     if vec_env == "native":
-        venv = _native_vec_env(allocate_envs(mixture, n_envs), config)
+        venv = _native_vec_env(allocate_envs(mixture, n_envs), config, env_kwargs)
         if guided:  # one global layer per env, behind the adapter
             assert config is not None
             venv = VecGuidedObservation(venv, guide_params, config.residual,
@@ -116,13 +121,14 @@ def make_vec_env(env_id: EnvSpec, n_envs: int, seed: int, vec_env: str = "native
                              "'learnability', got one")
         curriculum = Curriculum([name for name, _ in mixture],
                                 [weight for _, weight in mixture])
-        suite_factories = [_env_factory(name, config, guide_params) for name, _ in mixture]
+        suite_factories = [_env_factory(name, config, guide_params, env_kwargs)
+                           for name, _ in mixture]
         factories = [functools.partial(SuiteSampler, curriculum, suite_factories)
                      for _ in range(n_envs)]
         venv = (SubprocVecEnv(factories) if vec_env == "subproc"
                 else DummyVecEnv(factories))  # type: ignore[arg-type]
     else:
-        factories = [_env_factory(name, config, guide_params)
+        factories = [_env_factory(name, config, guide_params, env_kwargs)
                      for name in allocate_envs(mixture, n_envs)]
         venv = (SubprocVecEnv(factories) if vec_env == "subproc"
                 else DummyVecEnv(factories))  # type: ignore[arg-type]
@@ -130,9 +136,12 @@ def make_vec_env(env_id: EnvSpec, n_envs: int, seed: int, vec_env: str = "native
     return VecMonitor(venv)
 
 
-def is_diff(env_ids: Iterable[str]) -> bool:
-    """Whether the first of ``env_ids`` runs the differential-drive robot (its registered
-    ``kinematics`` kwarg, as the ``-Diff`` ids have; a mixture shares one robot)."""
+def is_diff(env_ids: Iterable[str], env_kwargs: Mapping[str, Any] | None = None) -> bool:
+    """Whether the first of ``env_ids`` runs the differential-drive robot: ``env_kwargs``'
+    ``kinematics`` where given, else its registered one (the ``-Diff`` ids'); a mixture shares
+    one robot."""
+    if env_kwargs and env_kwargs.get("kinematics") is not None:
+        return env_kwargs["kinematics"] == "diff"
     for env_id in env_ids:
         return gym.spec(env_id).kwargs.get("kinematics") == "diff"
     return False
@@ -144,10 +153,11 @@ def lidar_start(observation_size: int, n_beams: int) -> int:
     return int(observation_size) - int(n_beams)
 
 
-def _native_vec_env(env_ids: Sequence[str], config: PPOConfig | None) -> VecEnv:
+def _native_vec_env(env_ids: Sequence[str], config: PPOConfig | None,
+                    env_kwargs: Mapping[str, Any] | None = None) -> VecEnv:
     """One native vector env (``SAME_STEP``, stable-baselines3's autoreset) with env ``i`` on
     ``env_ids[i]``'s scenario source; every id must be an IAPF-Nav id with the same
-    arguments but its scenario."""
+    arguments but its scenario (``env_kwargs`` go on top, as ``gym.make``'s would)."""
     kwargs: dict[str, Any] = {}
     sources = []
     for env_id in dict.fromkeys(env_ids):
@@ -163,6 +173,7 @@ def _native_vec_env(env_ids: Sequence[str], config: PPOConfig | None) -> VecEnv:
         sources.append(env_id)
     by_id = {env_id: gym.spec(env_id).kwargs.get("scenario", "paper") for env_id in sources}
     scenario: Any = by_id[env_ids[0]] if len(by_id) == 1 else [by_id[i] for i in env_ids]
+    kwargs.update(env_kwargs or {})
     if config is not None:
         kwargs["reward_weights"] = iapf_gym.RewardWeights(collision=config.collision_weight)
     vector = IAPFNavVectorEnv(len(env_ids), autoreset_mode=AutoresetMode.SAME_STEP,

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import zipfile
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -42,7 +42,8 @@ class EpisodeOutcome:
 def evaluate_model(model: Any, env_id: str, seeds: Sequence[int], n_parallel: int = 8,
                    guide_params: GlobalLayerParams | None = None, residual: bool = False,
                    meta: PolicyMeta | None = None,
-                   shield: ShieldParams | None = None) -> list[EpisodeOutcome]:
+                   shield: ShieldParams | None = None,
+                   env_kwargs: Mapping[str, Any] | None = None) -> list[EpisodeOutcome]:
     """Run ``model.predict(..., deterministic=True)`` for one episode per seed.
 
     Each episode is ``gym.make(env_id)`` reset with its seed, the loop of
@@ -56,6 +57,7 @@ def evaluate_model(model: Any, env_id: str, seeds: Sequence[int], n_parallel: in
     :param shield: a guided model whose action passes through IAPF's safety filter.
     :param meta: frame stack and algorithm; by default a ``RecurrentPPO`` model is recurrent
         and nothing is stacked.
+    :param env_kwargs: passed to every ``gym.make`` (the training run's ``--env-kwarg``).
     :returns: one outcome per seed, in the order of ``seeds``.
     """
     if not seeds:
@@ -64,7 +66,7 @@ def evaluate_model(model: Any, env_id: str, seeds: Sequence[int], n_parallel: in
         meta = PolicyMeta(algo="recurrent_ppo" if _is_recurrent(model) else "ppo")
     queue = deque(int(seed) for seed in seeds)
     slots = min(max(1, n_parallel), len(queue))
-    envs: list[gym.Env] = [gym.make(env_id) for _ in range(slots)]
+    envs: list[gym.Env] = [gym.make(env_id, **dict(env_kwargs or {})) for _ in range(slots)]
     if guide_params is not None:
         envs = [GuidedObservation(env, guide_params, residual, shield) for env in envs]
     size = int(envs[0].observation_space.shape[0])

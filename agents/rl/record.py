@@ -34,6 +34,7 @@ class TrainResult:
     :param command: the command line (or call) that reproduces it.
     :param eval_suites: env ids the periodic evaluation ran (a mixture's suites), each on
         ``ceil(eval_episodes / eval_suites)`` seeds.
+    :param env_kwargs: the kwargs every env got on top of its id's (``--env-kwarg``), as JSON.
     """
 
     path: Path
@@ -50,6 +51,7 @@ class TrainResult:
     curve: list[dict[str, float]] = field(default_factory=list)
     command: str = ""
     eval_suites: int = 1
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         data = dict(self.__dict__)
@@ -98,7 +100,9 @@ def write_training_record(result: TrainResult, path: Path, extra: str = "") -> N
              f"- wall time: {result.wall_time_s / 60:.1f} min ({result.n_envs} envs, "
              f"{result.vec_env}), {result.timesteps / max(result.wall_time_s, 1e-9):,.0f} "
              f"env-steps/s including evaluations",
-             f"- hyper-parameters: `{json.dumps(result.config)}`", "",
+             f"- hyper-parameters: `{json.dumps(result.config)}`",
+             f"- env kwargs: `{json.dumps(result.env_kwargs)}`"
+             + (" (none: each id's own)" if not result.env_kwargs else ""), "",
              "## Training curve (periodic evaluation, deterministic policy)", "",
              "| timesteps | success rate | collision rate | mean reward | mean steps | "
              "wall time [min] |",

@@ -17,7 +17,7 @@ import os
 import tempfile
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +43,7 @@ from agents.rl.record import (
     write_training_record,
 )
 from iapf_gym.env import IAPFNavEnv
+from iapf_gym.env_kwargs import check_env_kwargs, env_kwargs_json
 
 __all__ = ["train_ppo"]
 
@@ -55,7 +56,8 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000,
               progress_bar: bool = True, tensorboard_log: str | None = "runs",
               evaluate: bool = True, max_wall_s: float | None = None,
               init: str | Path | None = None,
-              write_record: bool = True, command: str = "", verbose: int = 0) -> TrainResult:
+              write_record: bool = True, command: str = "", verbose: int = 0,
+              env_kwargs: Mapping[str, Any] | None = None) -> TrainResult:
     """Train PPO on ``env_id`` and save it to ``out`` (a ``.zip``).
 
     Same ``seed`` and settings, same model (env seeds, torch and action-space seeds are all
@@ -86,6 +88,9 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000,
     :param init: a model zip saved by this function with the same settings to start from: its
         network and optimiser state are loaded into the fresh model (a continued run; the
         record says so). The env steps are counted anew.
+    :param env_kwargs: passed to every training and evaluation env (``gym.make`` and the
+        native vector env), checked first (:func:`iapf_gym.env_kwargs.check_env_kwargs`):
+        ``{"sensor_noise": "realistic"}``, ``{"kinematics": "diff"}``; kept in the record.
     """
     # everything is checked before the first step: the settings, the envs, the output paths
     # (a model trained for an hour and then not saved is lost) and the run to start from
@@ -96,6 +101,7 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000,
         raise ValueError(f"timesteps: expected a positive integer, got {timesteps!r}")
     mixture = _as_mixture(env_id)
     _check_env_ids(mixture)
+    env_kwargs = check_env_kwargs(env_kwargs)
     if config.curriculum == "learnability" and len(mixture) < 2:
         raise ValueError("curriculum: expected a mixture of at least two env ids for "
                          "'learnability' (--env A,B), got one")
@@ -133,7 +139,8 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000,
         progress_bar = False
 
     label = mixture_label(mixture)
-    venv: VecEnv = make_vec_env(mixture, n_envs, seed, vec_env, config, guide_params)
+    venv: VecEnv = make_vec_env(mixture, n_envs, seed, vec_env, config, guide_params,
+                                env_kwargs)
     if config.frame_stack > 1:
         venv = VecFrameStack(venv, n_stack=config.frame_stack)
     meta = PolicyMeta(algo=config.algo, frame_stack=config.frame_stack)
@@ -151,7 +158,8 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000,
             best_path, functools.partial(_finish_zip, meta=meta, guide_params=guide_params,
                                          residual=config.residual, shield=shield),
             [name for name, _ in mixture], eval_seeds(per_suite), config.eval_freq,
-            temporary_path(best_path), guide_params, config.residual, meta, shield)
+            temporary_path(best_path), guide_params, config.residual, meta, shield,
+            env_kwargs)
         callbacks.append(evaluation)
     limit = WallClockLimit(max_wall_s) if max_wall_s is not None else None
     if limit is not None:
@@ -159,7 +167,7 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000,
     start = time.perf_counter()
     try:
         model = build_model(venv, config, seed, tensorboard_log, verbose,
-                            diff=is_diff(name for name, _ in mixture))
+                            diff=is_diff((name for name, _ in mixture), env_kwargs))
         if init is not None:
             try:
                 model.set_parameters(str(init), exact_match=True, device="cpu")
@@ -182,7 +190,7 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000,
         wall_time_s=time.perf_counter() - start,
         stopped_by_wall_clock=bool(limit is not None and limit.stopped),
         config=config.to_dict(), curve=list(evaluation.curve) if evaluation else [],
-        eval_suites=len(mixture),
+        eval_suites=len(mixture), env_kwargs=env_kwargs_json(env_kwargs),
         command=command or (f"iapf-nav train --algo ppo --env {label} --timesteps {timesteps}"
                             f" --n-envs {n_envs} --seed {seed} --out {out_path}"
                             + f" --vec {vec_env}" + (" --guided" if config.guided else "")
@@ -193,7 +201,9 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000,
                             + (" --recurrent" if config.algo == "recurrent_ppo" else "")
                             + (f" --curriculum {config.curriculum}"
                                if config.curriculum != "none" else "")
-                            + (f" --init {init}" if init is not None else "")))
+                            + (f" --init {init}" if init is not None else "")
+                            + "".join(f" --env-kwarg '{key}={json.dumps(value)}'"
+                                      for key, value in env_kwargs_json(env_kwargs).items())))
     if write_record:
         extra = ""
         if curriculum_log is not None and curriculum_log.history:
