@@ -73,6 +73,7 @@ import importlib.util
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -237,8 +238,9 @@ class GridGraph:
             explored += settled
             # a goal settled just under the limit may have tied cells past it: the next
             # limit, so that the walk sees the same cells in both backends
-            if distance[goal] <= limit - astar_walk.SETTLE_SLACK or (
-                    limit == math.inf and math.isfinite(distance[goal])):
+            # (an unreachable goal stays at inf, which is <= inf - slack: not found)
+            if math.isfinite(distance[goal]) and (
+                    distance[goal] <= limit - astar_walk.SETTLE_SLACK or limit == math.inf):
                 break
         else:
             return SearchResult(False, math.inf, [], explored)
@@ -279,10 +281,16 @@ class KernelGraph(GridGraph):
 
     def __init__(self, spec: GridSpec, known_cost: np.ndarray) -> None:
         super().__init__(spec, known_cost)
+        self._kernel  # noqa: B018 - import numba now: a missing extra fails at construction
+        self._anchor = -1
+
+    @property
+    def _kernel(self) -> Any:
+        """The compiled kernels' module, looked up at each use rather than stored, so that a
+        policy holding this graph pickles (Ray and process pools ship policies)."""
         from agents.planners import astar_kernel  # imports numba: only for this backend
 
-        self._kernel = astar_kernel
-        self._anchor = -1
+        return astar_kernel
 
     def _start_heuristic(self, goal: int) -> None:
         size = self.size

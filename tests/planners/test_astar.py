@@ -396,6 +396,21 @@ def test_a_lethal_start_is_snapped_and_a_start_inside_an_obstacle_is_refused() -
     assert not result.found and result.reason == "goal_blocked"
 
 
+@needs_numba
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_a_goal_walled_in_by_sensed_cells_is_unreachable(backend: str) -> None:
+    """Open on the known map, closed by what the lidar found: the start's search finds the
+    goal at infinite cost, which must read as no path (it once walked an empty path)."""
+    grid = OccupancyGrid(PAPER, np.empty((0, 3)), 0.2)
+    planner = AStarPlanner(grid, backend=backend)
+    start, goal = np.array([3.0, 3.0]), np.array([20.0, 15.0])
+    assert planner.plan(start, goal).found
+    angles = np.linspace(0.0, 2.0 * math.pi, 400, endpoint=False)
+    grid.add_sensed(np.column_stack((20.0 + 1.5 * np.cos(angles), 15.0 + 1.5 * np.sin(angles))))
+    result = planner.plan(start, goal)
+    assert not result.found and result.reason == "unreachable"
+
+
 def test_sensed_cells_change_the_plan() -> None:
     grid = OccupancyGrid(PAPER, np.empty((0, 3)), 0.2)
     planner = AStarPlanner(grid)
