@@ -252,8 +252,8 @@ def _use_numba(backend: str) -> bool:
 
 
 def apply_sensor_noise(ranges: np.ndarray, noise: SensorNoise, keys: np.ndarray,
-                       steps: np.ndarray, max_range: float, backend: str = "auto"
-                       ) -> np.ndarray:
+                       steps: np.ndarray, max_range: float, backend: str = "auto",
+                       out: np.ndarray | None = None) -> np.ndarray:
     """Noisy ranges (N, n_beams) from true ``ranges`` (N, n_beams) [m], a new array.
 
     :param keys: (N,) uint64 episode keys (:func:`episode_key`).
@@ -262,11 +262,17 @@ def apply_sensor_noise(ranges: np.ndarray, noise: SensorNoise, keys: np.ndarray,
         no return).
     :param backend: ``"numpy"``, ``"numba"`` (a compiled loop: one pass, no temporaries) or
         ``"auto"`` (numba when installed); both give the same bits (tested).
+    :param out: a float64 C-contiguous (N, n_beams) array to write into (not ``ranges``), or
+        None for a new one.
     """
     ranges = np.asarray(ranges, dtype=np.float64)
     n_envs, n_beams = ranges.shape
+    if out is not None and (out.shape != ranges.shape or out.dtype != np.float64
+                            or not out.flags.c_contiguous or np.may_share_memory(out, ranges)):
+        raise ValueError(f"out: expected a float64 C-contiguous array of shape {ranges.shape} "
+                         f"apart from ranges, got {out.dtype} {out.shape}")
     if _use_numba(backend):
-        out = np.empty_like(ranges)
+        out = np.empty_like(ranges) if out is None else out
         _sensor_kernel()(ranges, _contiguous(keys, np.uint64), _contiguous(steps, np.int64),
                          *_sensor_plan(noise), float(max_range), out)
         return out
@@ -274,11 +280,13 @@ def apply_sensor_noise(ranges: np.ndarray, noise: SensorNoise, keys: np.ndarray,
                 + np.arange(n_beams, dtype=np.uint64)[None, :])
     z = _hash(np.asarray(keys, dtype=np.uint64).reshape(n_envs, 1), counters)
     no_return = ranges >= max_range
+    out = np.empty_like(ranges) if out is None else out
     if noise.range_std:
-        out = ranges + _scaled_table(noise.range_std)[(z & _NORMAL_FIELD).astype(np.intp)]
+        np.add(ranges, _scaled_table(noise.range_std)[(z & _NORMAL_FIELD).astype(np.intp)],
+               out=out)
         np.clip(out, 0.0, max_range, out=out)
     else:
-        out = ranges.copy()
+        np.copyto(out, ranges)
     if noise.dropout:
         no_return |= ((z >> _SHIFT_16) & _FIELD) < _threshold(noise.dropout)
     np.copyto(out, max_range, where=no_return)

@@ -773,7 +773,8 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             ranges = self.lidar.scan_batch(position, self._circles, self._counts(), size,
                                            out=self._true_ranges, rotations=rotations)
             ranges = self._sensed(ranges, None)
-            np.copyto(self._ranges, ranges)
+            if ranges is not self._ranges:
+                np.copyto(self._ranges, ranges)
         else:
             position, goal, size = (self._position[indices], self._goal[indices],
                                     self._size[indices])
@@ -801,14 +802,16 @@ class IAPFNavVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
     def _sensed(self, ranges: np.ndarray, indices: np.ndarray | None) -> np.ndarray:
         """The ranges the robots of ``indices`` (all for None) read: ``ranges`` itself where
-        no episode has sensor noise, else a new array, each env's rows by its own model, key
+        no episode has sensor noise, else the noisy ranges (written straight into
+        ``_ranges`` when every env shares one model), each env's rows by its own model, key
         and step (row by row the single env's numbers, whatever the batch)."""
         max_range = self.lidar.max_range
         if indices is None and self._sensor_common >= 0:  # one model (or none) for all
             if not self._sensor_common:
                 return ranges
             return apply_sensor_noise(ranges, self._sensor_table[self._sensor_common],
-                                      self._noise_keys, self._elapsed, max_range)
+                                      self._noise_keys, self._elapsed, max_range,
+                                      out=self._ranges)
         ids = self._sensor_ids if indices is None else self._sensor_ids[indices]
         if not ids.any():
             return ranges
