@@ -93,7 +93,7 @@ from agents.planners.global_layer import GlobalLayerParams, GlobalStep, LayeredP
 from agents.planners.occupancy import DEFAULT_RESOLUTION, CostModel
 from agents.planners.policy import EpisodeInfo, Perception
 from agents.planners.tracking import ObjectTracker, TrackedObject
-from agents.planners.unicycle import DriveCommand, DriveLimits, arc_guard
+from agents.planners.unicycle import DriveCommand, guard_scan
 
 
 @dataclass(frozen=True)
@@ -447,46 +447,12 @@ def guard_drive(episode: EpisodeInfo, perception: Perception, drive: DriveComman
     limits = episode.drive_limits
     if limits is None:
         raise RuntimeError("guard_drive: expected a diff episode, got a holonomic one")
-    radius = episode.robot_radius
-    # nothing within the braking path's reach (1 m bounds it at these limits, growth
-    # included): the command passes without a rollout
-    nearest = float(perception.ranges.min()) - radius
-    near = None
-    if remembered is not None and len(remembered):
-        offsets = remembered - perception.position[None, :]
-        near = np.einsum("ij,ij->i", offsets, offsets) <= 1.0  # within 1 m: braking reach
-        if near.any():
-            nearest = 0.0
-    x, y = float(perception.position[0]), float(perception.position[1])
-    width, height = float(episode.world_size[0]), float(episode.world_size[1])
-    nearest = min(nearest, min(x, width - x, y, height - y) - radius)
-    if nearest > _guard_reach(drive, perception, limits, episode.dt, margin, obstacle_speed):
-        return drive
-    hit = perception.ranges < episode.lidar_max_range * (1.0 - 1e-6)
-    returns = points[hit]
-    if remembered is not None and near is not None and near.any():
-        returns = np.vstack((returns, remembered[near]))
-        unexplained = np.concatenate((unexplained[hit], np.zeros(int(near.sum()), bool)))
-    else:
-        unexplained = unexplained[hit]
-    known = episode.known_obstacles
-    circles = np.vstack((np.column_stack((returns, np.zeros(len(returns)))), known))
-    growth = np.concatenate((np.where(unexplained, obstacle_speed, 0.0),
-                             np.zeros(len(known))))
-    return arc_guard(perception.position, perception.heading, drive, perception.speed,
-                     perception.turn_rate, circles, episode.world_size, episode.robot_radius,
-                     limits, episode.dt, margin, growth)
-
-
-def _guard_reach(drive: DriveCommand, perception: Perception, limits: DriveLimits,
-                 dt: float, margin: float, obstacle_speed: float) -> float:
-    """How far [m] the (v, w) filter's braking path, an obstacle's growth along it and the
-    margin reach at most (beyond, nothing can change the filter's answer)."""
-    fastest = max(abs(drive.speed), abs(perception.speed)) + limits.max_linear_accel * dt
-    duration = dt + max(fastest / limits.max_linear_accel,
-                        abs(perception.turn_rate) / limits.max_angular_accel + dt)
-    return (fastest * dt + fastest * fastest / (2.0 * limits.max_linear_accel) + margin
-            + obstacle_speed * duration + 0.05)
+    # the early exit (nothing within the braking path's reach), the rollout and the choice in
+    # one call: numba's compiled loops where installed, the numpy path otherwise
+    return guard_scan(perception.position, perception.heading, drive, perception.speed,
+                      perception.turn_rate, points, perception.ranges, episode.lidar_max_range,
+                      unexplained, remembered, episode.known_obstacles, episode.world_size,
+                      episode.robot_radius, limits, episode.dt, margin, obstacle_speed)
 
 
 class IAPFPolicy(LayeredPolicy):

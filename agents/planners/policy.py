@@ -58,8 +58,8 @@ from agents.planners.unicycle import (
     PursuitParams,
     RegulatedPurePursuit,
     UnicycleController,
+    compiled_kernel,
     drive_action,
-    free_distance_ahead,
 )
 
 KINEMATICS = ("holonomic", "diff")
@@ -234,9 +234,14 @@ def _decode_diff(episode: EpisodeInfo, obs: np.ndarray) -> Perception:
     limits = episode.drive_limits
     if limits is None:
         raise RuntimeError("expected drive_limits for a diff episode, got none")
+    diagonal = math.hypot(float(episode.world_size[0]), float(episode.world_size[1]))
+    kernel = compiled_kernel()
+    if kernel is not None:  # the same numbers in one compiled call (numba, the fast extra)
+        return Perception(*kernel.decode_diff(obs, episode.goal, diagonal,
+                                              limits.max_forward_speed, limits.max_turn_rate,
+                                              episode.lidar_max_range, episode.beam_directions))
     heading = math.atan2(float(obs[5]), float(obs[4]))
     cos_h, sin_h = math.cos(heading), math.sin(heading)
-    diagonal = math.hypot(float(episode.world_size[0]), float(episode.world_size[1]))
     ahead, left = float(obs[0]) * diagonal, float(obs[1]) * diagonal
     position = episode.goal - np.array((cos_h * ahead - sin_h * left,
                                         sin_h * ahead + cos_h * left))
@@ -359,11 +364,10 @@ class ScriptedPolicy:
         if episode is None:
             raise RuntimeError("drive_of: expected reset(info) first, got no episode")
         # robot-frame beams: a speed it can stop from before what lies straight ahead
-        free = free_distance_ahead(perception.ranges, episode.beam_directions,
-                                   episode.lidar_max_range, episode.robot_radius,
-                                   DRIVE_MARGIN)
-        return self.controller.command(command, perception.heading, perception.speed,
-                                       perception.turn_rate, free)
+        return self.controller.command_ahead(command, perception.heading, perception.speed,
+                                             perception.turn_rate, perception.ranges,
+                                             episode.beam_directions, episode.lidar_max_range,
+                                             episode.robot_radius, DRIVE_MARGIN)
 
     def action_of(self, command: np.ndarray) -> np.ndarray:
         """Velocity command [m/s] to action: divided by max speed, clipped to [-1, 1] (a

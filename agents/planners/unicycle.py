@@ -48,26 +48,73 @@ first, then turning), or, when none is, the one that stays farthest from everyth
 
 from __future__ import annotations
 
+import functools
+import importlib.util
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
+from types import ModuleType
 from typing import Any
 
 import numpy as np
 
 from agents.planners.following import PathFollower
 
-__all__ = ["ControllerParams", "DWAUnicycleChoice", "DWAUnicycleParams", "DriveCommand",
-           "DriveLimits", "PursuitParams", "RegulatedPurePursuit", "UnicycleController",
-           "arc_guard", "arc_rollout", "braking_rollout", "drive_action",
-           "dwa_unicycle_choose", "free_distance_ahead", "stopping_speed",
-           "stopping_turn_rate", "unicycle_window", "velocity_window", "wrap_angle"]
+__all__ = ["GUARD_BACKENDS", "ControllerParams", "DWAUnicycleChoice", "DWAUnicycleParams",
+           "DriveCommand", "DriveLimits", "PursuitParams", "RegulatedPurePursuit",
+           "UnicycleController", "arc_guard", "arc_rollout", "braking_rollout",
+           "compiled_kernel", "drive_action",
+           "dwa_unicycle_choose", "free_distance_ahead", "guard_scan", "resolve_guard_backend",
+           "stopping_speed", "stopping_turn_rate", "unicycle_window", "velocity_window",
+           "wrap_angle"]
 
 DEFAULT_MAX_FORWARD_SPEED = 1.0  # [m/s]
 DEFAULT_MAX_REVERSE_SPEED = 0.3  # [m/s]
 DEFAULT_MAX_TURN_RATE = 1.5  # [rad/s]
 DEFAULT_MAX_LINEAR_ACCEL = 1.0  # [m/s^2]
 DEFAULT_MAX_ANGULAR_ACCEL = 3.0  # [rad/s^2]
+#: how :func:`guard_scan` and :func:`free_distance_ahead` run: ``"numba"`` (the compiled loops
+#: of :mod:`agents.planners.unicycle_kernel`, the ``fast`` extra), ``"numpy"`` (the pure path,
+#: the same commands), ``"auto"``: numba where it is installed
+GUARD_BACKENDS = ("auto", "numba", "numpy")
+
+
+def resolve_guard_backend(backend: str = "auto") -> str:
+    """The backend ``backend`` names (:data:`GUARD_BACKENDS`): ``"auto"`` is ``"numba"`` where
+    numba is installed, else ``"numpy"``.
+
+    :raises ValueError: for another name; ImportError for ``"numba"`` without numba."""
+    if backend not in GUARD_BACKENDS:
+        raise ValueError(f"backend: expected one of {list(GUARD_BACKENDS)}, got {backend!r}")
+    available = _kernel() is not None
+    if backend == "auto":
+        return "numba" if available else "numpy"
+    if backend == "numba" and not available:
+        raise ImportError("backend 'numba': expected numba to be installed, got none; "
+                          "pip install 'iapf-gym[fast]'", name="numba")
+    return backend
+
+
+@functools.cache
+def _kernel() -> ModuleType | None:
+    """:mod:`agents.planners.unicycle_kernel` (imports numba), or None without numba."""
+    if importlib.util.find_spec("numba") is None:
+        return None
+    from agents.planners import unicycle_kernel
+
+    return unicycle_kernel
+
+
+def compiled_kernel() -> ModuleType | None:
+    """:mod:`agents.planners.unicycle_kernel` where numba is installed (the ``fast`` extra),
+    else None: the diff robot's per-step work compiled (the observation's decoding, the free
+    distance ahead, the (v, w) filter), each giving the numbers of its numpy path."""
+    return _kernel()
+
+
+def _kernel_for(backend: str) -> ModuleType | None:
+    """The kernel module for a backend name (None: the numpy path)."""
+    return _kernel() if resolve_guard_backend(backend) == "numba" else None
 
 
 def _positive(name: str, value: Any) -> float:
@@ -251,6 +298,27 @@ class UnicycleController:
         return DriveCommand(_clip(forward, v_low, v_high), _clip(turn, w_low, w_high))
 
 
+    def command_ahead(self, desired: np.ndarray, heading: float, speed: float,
+                      turn_rate: float, ranges: np.ndarray, local_directions: np.ndarray,
+                      max_range: float, robot_radius: float, margin: float) -> DriveCommand:
+        """:meth:`command` with the free distance ahead of :func:`free_distance_ahead` for the
+        scan (``ranges`` [m] of robot-frame beams ``local_directions``): one compiled call
+        where numba is installed, the same command as the two in numpy."""
+        kernel = _kernel()
+        if kernel is None:
+            free = free_distance_ahead(ranges, local_directions, max_range, robot_radius,
+                                       margin, "numpy")
+            return self.command(desired, heading, speed, turn_rate, free)
+        fx, fy = float(desired[0]), float(desired[1])
+        p = self.params
+        v, w = kernel.drive_ahead(fx, fy, math.hypot(fx, fy), float(heading), float(speed),
+                                  float(turn_rate), ranges, local_directions, float(max_range),
+                                  float(robot_radius), float(margin),
+                                  _limits_array(self.limits), self.dt, p.heading_gain,
+                                  p.behind, p.min_force)
+        return DriveCommand(float(v), float(w))
+
+
 def stopping_speed(distance: float, linear_accel: float, dt: float) -> float:
     """The largest forward speed [m/s] that, held for one control step and then braked at
     ``linear_accel``, stops within ``distance`` [m]: the root of ``v dt + v^2 / (2 a) =
@@ -262,14 +330,20 @@ def stopping_speed(distance: float, linear_accel: float, dt: float) -> float:
 
 
 def free_distance_ahead(ranges: np.ndarray, local_directions: np.ndarray, max_range: float,
-                        robot_radius: float, margin: float) -> float:
+                        robot_radius: float, margin: float, backend: str = "auto") -> float:
     """How far [m] the robot can drive straight ahead before its disk, grown by ``margin``,
     touches a lidar return: the nearest return in the corridor ``|y| < radius + margin`` ahead
     (robot frame), less the disk's depth there; ``inf`` when the corridor is clear.
 
     :param ranges: (n,) [m], ``max_range`` where a beam has no return.
     :param local_directions: (n, 2) the beams' robot-frame unit vectors (beam 0 ahead).
+    :param backend: :data:`GUARD_BACKENDS` (the same number from each).
     """
+    if backend != "numpy":
+        kernel = _kernel() if backend == "auto" else _kernel_for(backend)
+        if kernel is not None:  # the same number in one compiled loop
+            return float(kernel.free_distance(ranges, local_directions, float(max_range),
+                                              float(robot_radius), float(margin)))
     hit = ranges < max_range * (1.0 - 1e-6)
     if not hit.any():
         return math.inf
@@ -520,6 +594,73 @@ def arc_guard(position: np.ndarray, heading: float, command: DriveCommand, speed
     else:
         index = int(np.argmax(worst))
     return DriveCommand(float(grid[index, 0]), float(grid[index, 1]))
+
+
+def guard_scan(position: np.ndarray, heading: float, command: DriveCommand, speed: float,
+               turn_rate: float, points: np.ndarray, ranges: np.ndarray, max_range: float,
+               may_move: np.ndarray, remembered: np.ndarray | None, known: np.ndarray,
+               world_size: np.ndarray, robot_radius: float, limits: DriveLimits, dt: float,
+               margin: float, obstacle_speed: float, step: float = 0.05,
+               backend: str = "auto") -> DriveCommand:
+    """:func:`arc_guard` on one scan, as IAPF's (v, w) filter runs it: the circles are the
+    scan's returns (``points`` of the beams whose ``ranges`` are under ``max_range``; those
+    that ``may_move`` grown by ``obstacle_speed`` [m/s] along the rollout), the
+    ``remembered`` (M, 2) points of the sensed map within 1 m of the robot and the ``known``
+    (K, 3) circles, with the walls of ``world_size``.
+
+    When nothing (no return, no remembered point within 1 m, no wall) lies within the braking
+    path's reach, growth and margin included, the command passes as it is, without a rollout.
+    ``backend`` (:data:`GUARD_BACKENDS`): the numba kernel runs the whole of it in one compiled
+    call (:func:`agents.planners.unicycle_kernel.guard_scan`), the numpy path below gives the
+    same command.
+    """
+    kernel = _kernel() if backend == "auto" else _kernel_for(backend)
+    x, y = float(position[0]), float(position[1])
+    if kernel is not None:
+        empty = _EMPTY_POINTS if remembered is None else remembered
+        v, w = kernel.guard_scan(
+            x, y, float(heading), float(command.speed), float(command.turn_rate),
+            float(speed), float(turn_rate), points, ranges, max_range * (1.0 - 1e-6),
+            may_move, empty, known, float(world_size[0]), float(world_size[1]),
+            float(robot_radius), _limits_array(limits), float(dt), float(margin),
+            float(obstacle_speed), float(step))
+        return DriveCommand(float(v), float(w))
+    nearest = float(ranges.min()) - robot_radius
+    near = None
+    if remembered is not None and len(remembered):
+        offsets = remembered - position[None, :]
+        near = np.einsum("ij,ij->i", offsets, offsets) <= 1.0  # within 1 m: braking reach
+        if near.any():
+            nearest = 0.0
+    width, height = float(world_size[0]), float(world_size[1])
+    nearest = min(nearest, min(x, width - x, y, height - y) - robot_radius)
+    fastest = max(abs(command.speed), abs(speed)) + limits.max_linear_accel * dt
+    duration = dt + max(fastest / limits.max_linear_accel,
+                        abs(turn_rate) / limits.max_angular_accel + dt)
+    reach = (fastest * dt + fastest * fastest / (2.0 * limits.max_linear_accel) + margin
+             + obstacle_speed * duration + 0.05)
+    if nearest > reach:
+        return command
+    hit = ranges < max_range * (1.0 - 1e-6)
+    returns = points[hit]
+    moving = may_move[hit]
+    if remembered is not None and near is not None and near.any():
+        returns = np.vstack((returns, remembered[near]))
+        moving = np.concatenate((moving, np.zeros(int(near.sum()), bool)))
+    circles = np.vstack((np.column_stack((returns, np.zeros(len(returns)))), known))
+    growth = np.concatenate((np.where(moving, obstacle_speed, 0.0), np.zeros(len(known))))
+    return arc_guard(position, heading, command, speed, turn_rate, circles, world_size,
+                     robot_radius, limits, dt, margin, growth, step)
+
+
+_EMPTY_POINTS = np.empty((0, 2))
+
+
+@functools.lru_cache(maxsize=16)
+def _limits_array(limits: DriveLimits) -> np.ndarray:
+    """The five limits as the kernel takes them (one array: fewer arguments to dispatch)."""
+    return np.array((limits.max_forward_speed, limits.max_reverse_speed, limits.max_turn_rate,
+                     limits.max_linear_accel, limits.max_angular_accel))
 
 
 # -- 3. the Dynamic Window Approach in (v, w) ----------------------------------------------------

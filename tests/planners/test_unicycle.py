@@ -29,6 +29,9 @@ from agents.planners.unicycle import (
     braking_rollout,
     drive_action,
     dwa_unicycle_choose,
+    free_distance_ahead,
+    guard_scan,
+    resolve_guard_backend,
     stopping_turn_rate,
     unicycle_window,
     velocity_window,
@@ -275,6 +278,81 @@ def test_braking_rollout_stops_within_the_braking_distance() -> None:
     paths = braking_rollout(0.0, 0.0, 0.0, np.array([[1.0, 0.0]]), LIMITS, DT)
     assert paths[0, -1, 0] == pytest.approx(1.0 * DT + 0.5, abs=0.03)
     assert abs(paths[0, -1, 1]) < 1e-12
+
+
+def _guard_case(rng: np.random.Generator) -> tuple[Any, ...]:
+    """A random scan round a robot near some returns, sensed points and known circles."""
+    position = rng.uniform((1.0, 1.0), (4.0, 4.0))
+    count = 36
+    angles = np.linspace(0.0, 2.0 * math.pi, count, endpoint=False)
+    ranges = np.where(rng.random(count) < 0.6, rng.uniform(0.22, 1.5, count), 10.0)
+    points = position + ranges[:, None] * np.column_stack((np.cos(angles), np.sin(angles)))
+    may_move = rng.random(count) < 0.3
+    remembered = position + rng.uniform(-1.2, 1.2, (int(rng.integers(0, 6)), 2))
+    known = np.column_stack((rng.uniform(0.0, 5.0, (3, 2)), rng.uniform(0.1, 0.5, 3)))
+    speed, turn_rate = float(rng.uniform(-0.3, 1.0)), float(rng.uniform(-1.5, 1.5))
+    command = DriveCommand(float(rng.uniform(-0.3, 1.0)), float(rng.uniform(-1.5, 1.5)))
+    return (position, float(rng.uniform(-math.pi, math.pi)), command, speed, turn_rate, points,
+            ranges, 10.0, may_move, remembered if len(remembered) else None, known,
+            np.array((5.0, 5.0)), 0.2, LIMITS, DT, 0.03, 0.5)
+
+
+def test_guard_scan_numba_gives_the_numpy_command() -> None:
+    pytest.importorskip("numba")
+    rng = np.random.default_rng(0)
+    changed = 0
+    for _ in range(300):
+        case = _guard_case(rng)
+        pure = guard_scan(*case, backend="numpy")
+        assert guard_scan(*case, backend="numba") == pure
+        changed += pure != case[2]
+    assert changed > 30  # the cases reach the filter's choice, not only its early exit
+
+
+def test_free_distance_and_decoding_numba_give_the_numpy_numbers() -> None:
+    pytest.importorskip("numba")
+    rng = np.random.default_rng(1)
+    angles = np.linspace(0.0, 2.0 * math.pi, 36, endpoint=False)
+    local = np.column_stack((np.cos(angles), np.sin(angles)))
+    for _ in range(50):
+        ranges = np.where(rng.random(36) < 0.5, rng.uniform(0.2, 3.0, 36), 10.0)
+        assert (free_distance_ahead(ranges, local, 10.0, 0.2, 0.02, backend="numba")
+                == free_distance_ahead(ranges, local, 10.0, 0.2, 0.02, backend="numpy"))
+
+
+def test_compiled_kernel_drives_the_same_actions_as_the_numpy_path(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    pytest.importorskip("numba")
+    import agents.planners.unicycle as unicycle
+
+    def actions() -> list[bytes]:
+        env = gym.make("IAPF-Nav-Maze-v0", kinematics="diff")
+        try:
+            observation, info = env.reset(seed=3)
+            policy = IAPFPolicy()
+            policy.reset(info)
+            taken = []
+            for _ in range(150):
+                action, _ = policy.predict(observation)
+                taken.append(action.tobytes())
+                observation, _, terminated, truncated, info = env.step(action)
+                if terminated or truncated:
+                    break
+            return taken
+        finally:
+            env.close()
+
+    compiled = actions()
+    monkeypatch.setattr(unicycle, "_kernel", lambda: None)
+    assert unicycle.compiled_kernel() is None
+    assert actions() == compiled
+    assert len(set(compiled)) > 20
+
+
+def test_guard_backend_names_are_checked() -> None:
+    with pytest.raises(ValueError, match="backend"):
+        resolve_guard_backend("fortran")
+    assert resolve_guard_backend("numpy") == "numpy"
 
 
 # -- with the env ---------------------------------------------------------------------------------
