@@ -40,6 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.planners.policy import EpisodeInfo, Perception, ScriptedPolicy, explained_by_map
+from agents.planners.scan_filter import EXPLAINED_SIGMAS
 
 DEFAULT_ATTRACTION_GAIN = 1.0  # k [1/s]
 DEFAULT_REPULSION_GAIN = 0.5  # eta [m^4/s]
@@ -243,6 +244,8 @@ def unexplained_nearest(episode: EpisodeInfo, perception: Perception,
     if not hit.any():
         return np.empty((0, 2))
     points = perception.position[None, :] + ranges[:, None] * perception.beam_directions
+    if episode.range_std:  # a noisy lidar reads known surfaces short (mapping.py)
+        tolerance += EXPLAINED_SIGMAS * episode.range_std
     hit &= ~explained_by_map(episode, points, tolerance)
     if not hit.any():
         return np.empty((0, 2))

@@ -8,6 +8,7 @@ import numpy as np
 
 from agents.planners.occupancy import GridSpec, OccupancyGrid, _distinct, inflated_circles
 from agents.planners.policy import EpisodeInfo, explained_by_map
+from agents.planners.scan_filter import EXPLAINED_SIGMAS
 
 RASTER_CELLS = 2_000_000  # the most cells of the raster that tells explained returns
 
@@ -40,7 +41,8 @@ class LidarMapper:
     :param grid: the grid to update.
     :param episode: the episode (beam directions, map, ranges).
     :param explained_tolerance: distance [m] to a wall or known obstacle surface under which a
-        return is explained by the map.
+        return is explained by the map (widened by ``EXPLAINED_SIGMAS`` times the episode's
+        ``range_std`` on a noisy lidar).
     :param hit_evidence: evidence a return adds to its cell.
     :param miss_evidence: evidence a beam passing through a marked cell takes away.
     :param confirm_evidence: evidence from which a cell is confirmed.
@@ -72,6 +74,8 @@ class LidarMapper:
         self.grid = grid
         self.episode = episode
         self.explained_tolerance = float(explained_tolerance)
+        if episode.range_std:
+            self.explained_tolerance += EXPLAINED_SIGMAS * episode.range_std
         self.hit_evidence = float(hit_evidence)
         self.miss_evidence = float(miss_evidence)
         self.confirm_evidence = float(confirm_evidence)

@@ -46,12 +46,13 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from agents.planners.following import PathFollower
+from agents.planners.scan_filter import ScanFilter, SensorModel
 from agents.planners.unicycle import (
     DriveCommand,
     DriveLimits,
@@ -119,6 +120,8 @@ class EpisodeInfo:
         holonomic).
     :param drive_limits: the diff robot's limits (``info["drive_limits"]``), ``None`` for
         holonomic.
+    :param sensor: the lidar's noise model (``info["sensor_noise"]``,
+        :class:`agents.planners.scan_filter.SensorModel`), ``None`` for exact sensing.
     """
 
     start: np.ndarray
@@ -134,6 +137,7 @@ class EpisodeInfo:
     beam_directions: np.ndarray
     kinematics: str = "holonomic"
     drive_limits: DriveLimits | None = None
+    sensor: SensorModel | None = None
 
     @classmethod
     def from_info(cls, info: Mapping[str, Any]) -> EpisodeInfo:
@@ -169,7 +173,13 @@ class EpisodeInfo:
                    max_speed=_positive(info, "max_speed"),
                    dt=_positive(info, "dt"), goal_tolerance=_positive(info, "goal_tolerance"),
                    beam_directions=np.column_stack((np.cos(angles), np.sin(angles))),
-                   kinematics=kinematics, drive_limits=limits)
+                   kinematics=kinematics, drive_limits=limits,
+                   sensor=SensorModel.from_info(info))
+
+    @property
+    def range_std(self) -> float:
+        """The lidar's range noise [m] (0 for exact sensing): what margins grow by."""
+        return 0.0 if self.sensor is None else self.sensor.range_std
 
     @property
     def is_diff(self) -> bool:
@@ -307,6 +317,11 @@ class ScriptedPolicy:
     :class:`agents.planners.unicycle.DriveCommand` of its own (A*'s pure pursuit, DWA); the
     action is then ``(a_v, a_w)`` in units of the limits
     (:func:`agents.planners.unicycle.drive_action`).
+
+    A noisy lidar (``info["sensor_noise"]``): every scan goes through
+    :class:`agents.planners.scan_filter.ScanFilter` (confirmation, hold, margin) before
+    ``_act`` sees it, so every planner gets the same cleaned ranges; with exact sensing there is
+    no filter (``scan_filter`` is ``None``) and the ranges are the observation's.
     """
 
     def __init__(self) -> None:
@@ -316,6 +331,7 @@ class ScriptedPolicy:
         self.failure_reason: str | None = None
         self.controller: UnicycleController | None = None
         self.last_drive: DriveCommand | None = None
+        self.scan_filter: ScanFilter | None = None
 
     def reset(self, info: Mapping[str, Any]) -> None:
         """Episode-start hook: read the map and the episode's constants from ``info``."""
@@ -324,6 +340,11 @@ class ScriptedPolicy:
         self.controller = (UnicycleController(limits, self.episode.dt) if limits is not None
                            else None)
         self.last_drive = None
+        sensor = self.episode.sensor
+        count = len(self.episode.lidar_angles)
+        self.scan_filter = (ScanFilter(sensor, self.episode.lidar_max_range,
+                                       2.0 * math.pi / max(count, 1))
+                            if sensor is not None else None)
         self.step_count = 0
         self.status = "running"
         self.failure_reason = None
@@ -342,6 +363,9 @@ class ScriptedPolicy:
                                  f"got a batch of {obs.shape[0]}")
             obs = obs[0]
         perception = decode_observation(self.episode, obs)
+        if self.scan_filter is not None:
+            perception = replace(perception, ranges=self.scan_filter.filter(
+                perception.position, perception.ranges, perception.beam_directions))
         command = self._act(perception)
         self.step_count += 1
         if self.controller is None:
