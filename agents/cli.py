@@ -226,11 +226,12 @@ def add_evaluate(subparsers: argparse._SubParsersAction) -> None:  # type: ignor
 def _compare(args: argparse.Namespace) -> int:
     from agents.evaluation.compare import DEFAULT_MODELS, compare_command
 
+    # the default folder is models/ for the holonomic robot, models/diff/ for the diff one
     models = None if args.no_learned else args.models or DEFAULT_MODELS
     return compare_command(args.out, args.episodes, args.seed, args.workers, args.backend,
                            args.policy, progress=not args.no_progress,
                            search=args.search_figure3, tier=args.tier, models=models,
-                           env_kwargs=_env_kwargs(args))
+                           env_kwargs=_env_kwargs(args), kinematics=args.kinematics)
 
 
 def add_compare(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -240,6 +241,10 @@ def add_compare(subparsers: argparse._SubParsersAction) -> None:  # type: ignore
                         help="standard: Figure 3 and the four suites (benchmark.*, the "
                              "default); hard: the five hard suites (benchmark-hard.*) and "
                              "success-vs-difficulty.png; all: both")
+    parser.add_argument("--kinematics", choices=["holonomic", "diff"], default="holonomic",
+                        help="the robot: diff runs the tier on the differential-drive robot "
+                             "(the -Diff ids; the hard suites with kinematics=diff), with the "
+                             "models of models/diff, into OUT/diff/ and OUT/figure3-diff.png")
     parser.add_argument("--out", default="results",
                         help="output folder (written only when every episode ran)")
     parser.add_argument("--episodes", type=_COUNT, default=None,

@@ -51,6 +51,20 @@ equal-count bins of the difficulty metrics in
 :data:`agents.evaluation.stats.DIFFICULTY_AXES` (every record carries its scenario's
 ``difficulty``); ``benchmark-hard.json`` also holds those bins (``success_vs_difficulty``).
 
+The diff robot
+--------------
+``kinematics="diff"`` (``--kinematics diff``) runs the same tiers on the differential-drive
+robot (:mod:`iapf_gym.kinematics`): the standard tier on :data:`DIFF_SUITES` (the ``-Diff`` ids:
+the four standard suites with ``kinematics="diff"``) with Figure 3 from the same two starts on
+the diff robot, the hard tier on :data:`HARD_SUITES` with ``kinematics="diff"``; the learned
+models are those of ``models/diff/`` (:data:`DIFF_MODELS`) by default, never those of
+``models/`` (which the holonomic tier's folder glob does not descend into). Written beside the
+holonomic files, never over them: ``<out>/figure3-diff.png`` and everything else in
+``<out>/diff/`` (:data:`DIFF_FOLDER`: ``benchmark.*``, ``benchmark-hard.*``, ``figure3.json``,
+``success-vs-difficulty.png``). A learned model drives only the robot it was trained on
+(:func:`agents.rl.loading.check_env_fits`): each is tried on the tier's first suite before any
+episode, so a holonomic model in a diff run (or the reverse) is refused up front.
+
 Outputs
 -------
 :func:`compare_command` checks the policies (learned models loaded) and the output folder
@@ -94,7 +108,7 @@ from agents.evaluation.outputs import atomic_write, atomic_write_text, check_out
 from agents.evaluation.parallel import check_workers
 from agents.evaluation.social import SOCIAL_KEYS
 from agents.evaluation.stats import DIFFICULTY_AXES, success_by_difficulty
-from iapf_gym import ENV_IDS, GENERATORS, HARD_ENV_IDS
+from iapf_gym import DIFF_ENV_IDS, ENV_IDS, GENERATORS, HARD_ENV_IDS
 from iapf_gym.env_kwargs import check_env_kwargs, env_kwargs_json
 from iapf_gym.scenario import Scenario
 
@@ -104,9 +118,13 @@ __all__ = [
     "DEFAULT_EPISODES",
     "DEFAULT_MODELS",
     "DIFFICULTY_PLOT",
+    "DIFF_FOLDER",
+    "DIFF_MODELS",
+    "DIFF_SUITES",
     "FIGURE3",
     "HARD_DEFAULT_EPISODES",
     "HARD_SUITES",
+    "KINEMATICS",
     "SCRIPTED",
     "SUITES",
     "TIERS",
@@ -133,6 +151,10 @@ TIERS = ("standard", "hard", "all")
 SCRIPTED = ("apf", "astar", "iapf")  # the paper's planners
 BASELINES = ("dwa", "apf-rw")  # the field's baselines (issue 11), where the harness has them
 DEFAULT_MODELS = Path("models")  # the shipped learned models (the benchmark runs every one)
+DIFF_SUITES = tuple(DIFF_ENV_IDS)  # IAPF-Nav-Diff-v0, -Trap-Diff-v0, -Unknown-, -Dynamic-
+DIFF_MODELS = DEFAULT_MODELS / "diff"  # the diff robot's learned models (--kinematics diff)
+DIFF_FOLDER = "diff"  # <out>/diff/: the diff robot's files (Figure 3: <out>/figure3-diff.png)
+KINEMATICS = ("holonomic", "diff")
 BENCHMARK_SEED = 10_000
 DEFAULT_EPISODES = 50  # per suite and policy: one batch each (agents.evaluation.batched)
 HARD_DEFAULT_EPISODES = 50  # per hard suite and policy: see the module docstring
@@ -273,11 +295,13 @@ def compute_figure3(
     return Figure3Run(setting, figure, results)
 
 
-def write_figure3(run: Figure3Run, out_dir: Path) -> list[Path]:
-    """``out_dir/figure3.png`` and ``figure3.json`` (the four records), each atomically."""
-    png = atomic_write(out_dir / "figure3.png", lambda path: run.figure.savefig(path, dpi=100))
-    data = write_json(out_dir / "figure3.json", run.results,
-                      {"setting": dataclasses.asdict(run.setting)})
+def write_figure3(run: Figure3Run, out_dir: Path, png_name: str = "figure3.png",
+                  data_dir: Path | None = None) -> list[Path]:
+    """``out_dir/<png_name>`` and ``figure3.json`` (the four records; in ``data_dir``, by
+    default ``out_dir``), each atomically."""
+    png = atomic_write(out_dir / png_name, lambda path: run.figure.savefig(path, dpi=100))
+    data = write_json((out_dir if data_dir is None else data_dir) / "figure3.json",
+                      run.results, {"setting": dataclasses.asdict(run.setting)})
     return [png, data]
 
 
@@ -373,12 +397,14 @@ def write_benchmark(
     The table's heading names the suites of ``config["suites"]`` (env ids).
     """
     summaries = summarize(results)
-    generators = {**ENV_IDS, **HARD_ENV_IDS}
+    generators = {**ENV_IDS, **HARD_ENV_IDS, **DIFF_ENV_IDS}
     listed = config.get("suites", SUITES)
     suite_ids = [str(env_id) for env_id in (listed if isinstance(listed, list | tuple)
                                             else SUITES)]
     suites = ", ".join(f"`{generators.get(env_id, env_id)}` = {env_id}" for env_id in suite_ids)
     kind = "Hard benchmark" if name.endswith("-hard") else "Benchmark"
+    if config.get("kinematics") == "diff":
+        kind += " of the differential-drive robot"
     markdown = atomic_write_text(
         out_dir / f"{name}.md",
         f"{kind}: {config.get('episodes')} episodes per suite and policy, seeds from "
@@ -425,6 +451,32 @@ def _check_crowd(suites: Sequence[str]) -> None:
                           "pip install 'iapf-gym[crowd]'", name="pyrvo")
 
 
+def _check_models_fit(policies: Sequence[str], env_id: str,
+                      env_kwargs: Mapping[str, Any]) -> None:
+    """Each learned policy (a spec with a model path) starts an episode of ``env_id``: a model
+    trained on the other robot refuses it here (:func:`agents.rl.loading.check_env_fits`),
+    before any episode of the benchmark.
+
+    :raises ValueError: naming the model and the suite."""
+    learned = [spec for spec in policies if ":" in spec]
+    if not learned:
+        return
+    import gymnasium as gym
+
+    from agents.evaluation.harness import make_policy
+
+    env = gym.make(env_id, **env_kwargs)
+    try:
+        _, info = env.reset(seed=0)
+        for spec in learned:
+            try:
+                make_policy(spec).reset(info)
+            except ValueError as error:
+                raise ValueError(f"{spec} on {env_id}: {error}") from None
+    finally:
+        env.close()
+
+
 def compare_command(
     out: str = "results",
     episodes: int | None = None,
@@ -437,6 +489,7 @@ def compare_command(
     tier: str = "standard",
     models: str | Path | None = DEFAULT_MODELS,
     env_kwargs: Mapping[str, Any] | None = None,
+    kinematics: str = "holonomic",
 ) -> int:
     """The main job; prints the tables and where files went.
 
@@ -450,13 +503,27 @@ def compare_command(
     ``env_kwargs`` (``--env-kwarg``) go to every env, Figure 3's too, and into each JSON's
     ``config`` and each table's heading.
 
-    :raises ValueError: for an unknown tier, and whatever the checks before the first episode
-        refuse (see the module docstring).
+    ``kinematics="diff"``: the diff robot's benchmark (module docstring, "The diff robot"):
+    :data:`DIFF_SUITES` and the hard suites with ``kinematics="diff"``, the models of
+    :data:`DIFF_MODELS` when ``models`` is the default folder, the files in
+    ``out/diff/`` and ``out/figure3-diff.png``.
+
+    :raises ValueError: for an unknown tier or robot, an ``env_kwargs`` robot other than
+        ``kinematics``, a learned model trained on the other robot, and whatever the checks
+        before the first episode refuse (see the module docstring).
     :raises ImportError: for the hard tier without pyrvo (the ``crowd`` extra), or without
         matplotlib.
     """
     if tier not in TIERS:
         raise ValueError(f"tier: expected one of {list(TIERS)}, got {tier!r}")
+    if kinematics not in KINEMATICS:
+        raise ValueError(f"kinematics: expected one of {list(KINEMATICS)}, got {kinematics!r}")
+    diff = kinematics == "diff"
+    if diff and (env_kwargs or {}).get("kinematics", "diff") != "diff":
+        raise ValueError(f"env_kwarg 'kinematics': expected 'diff' with kinematics 'diff', got "
+                         f"{dict(env_kwargs or {})['kinematics']!r}")
+    if diff and models is not None and Path(models) == DEFAULT_MODELS:
+        models = DIFF_MODELS  # the diff robot's models, never the holonomic ones
     seed = BENCHMARK_SEED if seed is None else seed
     if search:
         setting = search_figure3(workers=workers, progress=progress)
@@ -471,40 +538,52 @@ def compare_command(
     check_workers(workers)
     env_kwargs = check_env_kwargs(env_kwargs)
     make_tasks(chosen, [], standard_episodes if standard else hard_episodes, seed)
+    suites = DIFF_SUITES if diff else SUITES
+    # the hard suites (and Figure 3's pinned maps) take the robot as a kwarg
+    robot_kwargs = {**env_kwargs, "kinematics": "diff"} if diff else env_kwargs
+    _check_models_fit(chosen, suites[0] if standard else HARD_SUITES[0],
+                      env_kwargs if standard else robot_kwargs)
     if hard:
         _check_crowd(HARD_SUITES)
     import agents.evaluation.plotting  # noqa: F401  (matplotlib, the eval extra)
 
     out_dir = check_output_dir(out, "--out")
+    bench_dir = check_output_dir(out_dir / DIFF_FOLDER, "--out") if diff else out_dir
     began = time.perf_counter()
     writes: list[Callable[[], list[Path]]] = []
     tables: list[tuple[str, list[EpisodeResult]]] = []
     if standard:
-        figure = compute_figure3(workers=workers, progress=progress, env_kwargs=env_kwargs)
-        results = run_benchmark(standard_episodes, chosen, SUITES, seed=seed, workers=workers,
+        figure = compute_figure3(workers=workers, progress=progress, env_kwargs=robot_kwargs)
+        if diff:
+            figure.figure.suptitle(f"Figure 3 on the differential-drive robot: paper map seed "
+                                   f"{figure.setting.seed}, the same two starts")
+        results = run_benchmark(standard_episodes, chosen, suites, seed=seed, workers=workers,
                                 backend=backend, progress=progress, env_kwargs=env_kwargs)
-        config = {"tier": "standard", "episodes": standard_episodes, "seed": seed,
-                  "policies": chosen, "suites": list(SUITES), "workers": workers,
+        config = {"tier": "standard", "kinematics": kinematics,
+                  "episodes": standard_episodes, "seed": seed,
+                  "policies": chosen, "suites": list(suites), "workers": workers,
                   "env_kwargs": env_kwargs_json(env_kwargs),
                   "backend": backend, "wall_s": round(time.perf_counter() - began, 1)}
-        writes.append(lambda: write_figure3(figure, out_dir)
-                      + write_benchmark(results, out_dir, config))
+        figure_name = "figure3-diff.png" if diff else "figure3.png"
+        writes.append(lambda: write_figure3(figure, out_dir, figure_name, bench_dir)
+                      + write_benchmark(results, bench_dir, config))
         tables.append(("standard suites", results))
     if hard:
         hard_began = time.perf_counter()
         hard_results = run_benchmark(hard_episodes, chosen, HARD_SUITES, seed=seed,
                                      workers=workers, backend=backend, progress=progress,
-                                     env_kwargs=env_kwargs)
-        hard_config = {"tier": "hard", "episodes": hard_episodes, "seed": seed,
+                                     env_kwargs=robot_kwargs)
+        hard_config = {"tier": "hard", "kinematics": kinematics,
+                       "episodes": hard_episodes, "seed": seed,
                        "policies": chosen, "suites": list(HARD_SUITES), "workers": workers,
-                       "env_kwargs": env_kwargs_json(env_kwargs),
+                       "env_kwargs": env_kwargs_json(robot_kwargs),
                        "backend": backend,
                        "wall_s": round(time.perf_counter() - hard_began, 1)}
         bins = {"success_vs_difficulty": difficulty_bins(hard_results)}
         plot = difficulty_figure(hard_results)
-        writes.append(lambda: [*write_benchmark(hard_results, out_dir, hard_config,
+        writes.append(lambda: [*write_benchmark(hard_results, bench_dir, hard_config,
                                                 "benchmark-hard", bins),
-                               write_difficulty_plot(plot, out_dir)])
+                               write_difficulty_plot(plot, bench_dir)])
         tables.append(("hard suites", hard_results))
     # Written only now that every episode ran, each file atomically.
     paths = [path for write in writes for path in write()]
