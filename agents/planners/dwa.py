@@ -100,7 +100,7 @@ import numpy as np
 
 from agents.planners.global_layer import GlobalLayerParams, GlobalStep, LayeredPolicy
 from agents.planners.policy import EpisodeInfo, Perception
-from agents.planners.tracking import ObjectTracker
+from agents.planners.tracking import ObjectTracker, TrackedObject, return_motion
 from agents.planners.unicycle import (
     DriveCommand,
     DWAUnicycleChoice,
@@ -126,7 +126,23 @@ class DWAParams:
     :param clearance_cap: gap beyond which clearance counts no more [m].
     :param hit_margin: added to the robot radius when testing for a hit [m].
     :param obstacle_speed: the largest speed assumed of an obstacle the known map does not
-        explain [m/s]; 0 is the paper's static world.
+        explain [m/s] and the tracker has not yet measured; 0 is the paper's static world.
+    :param predict_movers: roll the window out against the tracked movers' predicted
+        positions (module docstring); ``False`` grows every unexplained return by
+        ``obstacle_speed`` as before.
+    :param mover_time: a candidate is admissible only if no predicted mover reaches it
+        within this time [s] (the robot cannot stop out of a mover's way).
+    :param mover_speed: a tracked object whose returns are mostly on confirmed cells and whose
+        range rate is below this is static [m/s].
+    :param speed_uncertainty: a predicted return is grown by this many velocity standard
+        deviations of its track per second...
+    :param uncertainty_floor: ...and at least by this [m/s].
+    :param mover_margin: a predicted mover is kept this much farther [m] than ``hit_margin``
+        (its speed changes within the horizon).
+    :param receding_share: the share of a mover's velocity away from the robot that the
+        prediction drops (1: a mover ahead is not trusted to clear the way).
+    :param settled_speed: how fast [m/s] a return the tracker takes for static is grown along
+        the rollout (a crowd's walker may stand, then walk on).
     """
 
     acceleration: float = DEFAULT_ACCELERATION  # [m/s^2]
@@ -138,15 +154,25 @@ class DWAParams:
     clearance_cap: float = 1.0  # [m]
     hit_margin: float = 0.02  # [m]
     obstacle_speed: float = 0.5  # [m/s]
+    predict_movers: bool = True
+    mover_time: float = 1.0  # [s]: a second of warning (the horizon: 9 of 20 dev seeds)
+    mover_speed: float = 0.15  # [m/s]
+    speed_uncertainty: float = 1.0
+    uncertainty_floor: float = 0.25  # [m/s]
+    mover_margin: float = 0.05  # [m]
+    receding_share: float = 1.0
+    settled_speed: float = 0.15  # [m/s]
 
     def __post_init__(self) -> None:
-        for name in ("acceleration", "horizon", "clearance_cap"):
+        for name in ("acceleration", "horizon", "clearance_cap", "mover_time"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
                     math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name}: expected a positive finite number, got {value!r}")
         for name in ("heading_weight", "clearance_weight", "speed_weight", "hit_margin",
-                     "obstacle_speed"):
+                     "obstacle_speed", "mover_speed", "speed_uncertainty",
+                     "uncertainty_floor", "mover_margin", "receding_share",
+                     "settled_speed"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
                     math.isfinite(value) and value >= 0.0):
@@ -229,6 +255,34 @@ def clearance_profile(candidates: np.ndarray, times: np.ndarray, offsets: np.nda
     speed2 = np.einsum("ij,ij->i", candidates, candidates)
     squared = speed2[:, None] * (times * times)[None, :] + point_terms
     return np.sqrt(np.maximum(squared, 0.0)) - robot_radius - obstacle_speed * times[None, :]
+
+
+def predicted_clearance_profile(candidates: np.ndarray, times: np.ndarray,
+                                offsets: np.ndarray, velocities: np.ndarray,
+                                growth: np.ndarray, robot_radius: float) -> np.ndarray:
+    """Gap [m] between the robot's surface and the nearest *predicted* point at every sample
+    of the rollout, (C, H); ``inf`` where there are no points. Point ``j`` moves on at its
+    tracked velocity ``u_j`` (:class:`agents.planners.tracking.ObjectTracker`) and is grown by
+    ``growth_j * t``, the estimate's uncertainty.
+
+    With ``d = q - p`` and ``w = v - u`` the squared distance at time ``t`` is ``|w|^2 t^2 -
+    2 t w.d + |d|^2``: a (points x candidates x horizon) array.
+
+    :param offsets: (P, 2) returns relative to the robot, ``q - p`` [m].
+    :param velocities: (P, 2) their predicted velocities [m/s].
+    :param growth: (P,) [m/s].
+    """
+    if len(offsets) == 0:
+        return np.full((len(candidates), len(times)), math.inf)
+    relative = candidates[None, :, :] - velocities[:, None, :]  # (P, C, 2)
+    speed2 = np.einsum("pck,pck->pc", relative, relative)
+    along = np.einsum("pck,pk->pc", relative, offsets)
+    base = np.einsum("ij,ij->i", offsets, offsets)
+    squared = (speed2[:, :, None] * (times * times)[None, None, :]
+               - 2.0 * along[:, :, None] * times[None, None, :] + base[:, None, None])
+    gaps = (np.sqrt(np.maximum(squared, 0.0))
+            - growth[:, None, None] * times[None, None, :]).min(axis=0)
+    return gaps - robot_radius
 
 
 def free_time(profile: np.ndarray, times: np.ndarray, threshold: float) -> np.ndarray:
@@ -322,7 +376,10 @@ def _within(offsets: np.ndarray, reach: float) -> np.ndarray:
 
 def dwa_choose(position: np.ndarray, velocity: np.ndarray, target: np.ndarray,
                static_points: np.ndarray, moving_points: np.ndarray, robot_radius: float,
-               max_speed: float, dt: float, params: DWAParams) -> DWAChoice:
+               max_speed: float, dt: float, params: DWAParams,
+               moving_velocities: np.ndarray | None = None,
+               moving_growth: np.ndarray | None = None,
+               settled_points: np.ndarray | None = None) -> DWAChoice:
     """The local planner's step (module docstring): sample ``V_s ∩ V_d``, roll out, keep
     ``V_a``, maximise ``G``.
 
@@ -330,11 +387,18 @@ def dwa_choose(position: np.ndarray, velocity: np.ndarray, target: np.ndarray,
     :param velocity: measured velocity [m/s].
     :param target: the lookahead point [m].
     :param static_points: (P, 2) lidar returns the known map explains [m].
-    :param moving_points: (Q, 2) the other returns, which may move at up to
-        ``params.obstacle_speed`` [m].
+    :param moving_points: (Q, 2) the other returns [m]: without ``moving_velocities`` they
+        may move at up to ``params.obstacle_speed`` (grown by it); with them, predicted.
     :param robot_radius: [m].
     :param max_speed: [m/s].
     :param dt: control step [s].
+    :param moving_velocities: (Q, 2) each moving return's predicted velocity [m/s] (the
+        tracker's), or ``None``.
+    :param moving_growth: (Q,) how fast [m/s] each predicted return is grown along the
+        rollout (the estimate's uncertainty; ``params.obstacle_speed`` for an untracked one).
+    :param settled_points: (S, 2) returns the known map does not explain that the tracker
+        takes for static [m]: treated as ``static_points`` grown by ``params.settled_speed``
+        (a static unknown obstacle, or a mover that slowed to a crawl).
     """
     candidates = dynamic_window(velocity, max_speed, params.acceleration, dt, params.samples)
     speeds = np.hypot(candidates[:, 0], candidates[:, 1])
@@ -342,26 +406,78 @@ def dwa_choose(position: np.ndarray, velocity: np.ndarray, target: np.ndarray,
     reach = (float(speeds.max()) * params.horizon + params.clearance_cap + robot_radius
              + params.hit_margin)
     static_offsets = _within(static_points - position[None, :], reach)
-    moving_offsets = _within(moving_points - position[None, :],
-                             reach + params.obstacle_speed * params.horizon)
     times = rollout_times(params.horizon, dt)
     profile = clearance_profile(candidates, times, static_offsets, robot_radius)
-    if len(moving_offsets):
-        profile = np.minimum(profile, clearance_profile(
-            candidates, times, moving_offsets, robot_radius, params.obstacle_speed))
+    if settled_points is not None and len(settled_points):
+        settled_offsets = _within(settled_points - position[None, :],
+                                  reach + params.settled_speed * params.horizon)
+        if len(settled_offsets):
+            profile = np.minimum(profile, clearance_profile(
+                candidates, times, settled_offsets, robot_radius, params.settled_speed))
+            static_offsets = np.concatenate((static_offsets, settled_offsets))
+    predicted = moving_velocities is not None
+    moving_profile = None
+    if predicted and len(moving_points):
+        velocities = np.asarray(moving_velocities, dtype=np.float64).reshape(-1, 2)
+        growth = (np.full(len(moving_points), params.obstacle_speed) if moving_growth is None
+                  else np.asarray(moving_growth, dtype=np.float64).reshape(-1))
+        offsets_all = moving_points - position[None, :]
+        # a mover is not trusted to clear the way: the part of its velocity that takes it
+        # away from the robot is dropped (a walker ahead may slow down; the filter lags)
+        lengths = np.maximum(np.hypot(offsets_all[:, 0], offsets_all[:, 1]), 1e-9)
+        receding = np.maximum(np.einsum("ij,ij->i", velocities, offsets_all) / lengths, 0.0)
+        velocities = velocities - (params.receding_share * receding / lengths)[:, None] \
+            * offsets_all
+        # a point can come at most |u| + growth closer per second
+        closing = np.hypot(velocities[:, 0], velocities[:, 1]) + growth
+        near = (np.einsum("ij,ij->i", offsets_all, offsets_all)
+                <= (reach + closing * params.horizon) ** 2)
+        moving_offsets = offsets_all[near]
+        if len(moving_offsets):
+            moving_profile = predicted_clearance_profile(
+                candidates, times, moving_offsets, velocities[near], growth[near],
+                robot_radius) - params.mover_margin
+    else:
+        moving_offsets = _within(moving_points - position[None, :],
+                                 reach + params.obstacle_speed * params.horizon)
+        if len(moving_offsets):
+            profile = np.minimum(profile, clearance_profile(
+                candidates, times, moving_offsets, robot_radius, params.obstacle_speed))
     threshold = params.hit_margin
     offsets = np.concatenate((static_offsets, moving_offsets))
     if len(offsets):
         now = math.sqrt(float(np.min(np.einsum("ij,ij->i", offsets, offsets)))) - robot_radius
         threshold = min(threshold, now)  # already inside the margin: a hit is getting closer
+    if moving_profile is not None:
+        # a mover does not wait for the robot to stop: a candidate is admissible when the
+        # robot can stop before what stands still, and no predicted mover reaches it within
+        # ``mover_time`` (or the candidate stays free longest of all)
+        mover_free = free_time(moving_profile, times, threshold)
+        static_profile = profile
+        profile = np.minimum(profile, moving_profile)
     free = free_time(profile, times, threshold)
     distance = np.where(np.isinf(free), math.inf, speeds * np.where(np.isinf(free), 0.0, free))
-    admissible = distance >= braking_distance(speeds, params.acceleration, dt)
+    if moving_profile is not None:
+        static_free = free_time(static_profile, times, threshold)
+        static_distance = np.where(np.isinf(static_free), math.inf,
+                                   speeds * np.where(np.isinf(static_free), 0.0, static_free))
+        static_ok = static_distance >= braking_distance(speeds, params.acceleration, dt)
+        admissible = static_ok & (mover_free >= params.mover_time)
+    else:
+        admissible = distance >= braking_distance(speeds, params.acceleration, dt)
     heading = heading_term(position, candidates, target, dt)
     value = objective(heading, distance, speeds, params, max_speed)
     score = np.where(admissible, value, -math.inf)
     if admissible.any():
         index = int(np.argmax(score))
+    elif moving_profile is not None:
+        # boxed in by movers: the candidate whose smallest predicted gap over the next
+        # ``mover_time`` is largest (room now counts more than room later)
+        # among those that can stop before what stands still, if any
+        early = times <= params.mover_time + 1e-9
+        room = profile[:, early].min(axis=1)
+        index = int(np.argmax(np.where(static_ok, room, -math.inf) if static_ok.any()
+                              else room))
     else:  # nothing can stop in time: put off the hit the longest, then gain the most room
         longest = free >= free.max() - 1e-9
         index = int(np.argmax(np.where(longest, profile[:, 0], -math.inf)))
@@ -404,15 +520,47 @@ class DWAPolicy(LayeredPolicy):
             return self._diff_command(perception, step)
         if step.target is None:  # no path: brake within the window
             self.last_choice = None
+            if self.params.predict_movers:
+                self._track(perception, step)
             return dynamic_window(perception.velocity, episode.max_speed,
                                   self.params.acceleration, episode.dt, 3)[-1]
         hit = perception.ranges < episode.lidar_max_range * (1.0 - 1e-6)
         moving = hit & step.unexplained
+        params = self.params
+        if not params.predict_movers:
+            choice = dwa_choose(perception.position, perception.velocity, step.target,
+                                step.points[hit & ~moving], step.points[moving],
+                                episode.robot_radius, episode.max_speed, episode.dt, params)
+            self.last_choice = choice
+            return choice.velocity
+        # the tracked movers' predicted positions (module docstring): one tracker, the same
+        # as IAPF's, its velocities per return; a static unknown obstacle stays a point
+        objects = self._track(perception, step)
+        mapper = self.mapper
+        confirmed = (None if mapper is None
+                     else mapper.confirmed(mapper.grid.spec.flat_of_points(step.points)))
+        velocities, growth, static = return_motion(
+            objects, len(moving), confirmed, static_speed=params.mover_speed,
+            untracked_speed=params.obstacle_speed, uncertainty=params.speed_uncertainty,
+            floor=params.uncertainty_floor)
+        settled = moving & static
+        moving &= ~static
         choice = dwa_choose(perception.position, perception.velocity, step.target,
-                            step.points[hit & ~moving], step.points[moving],
-                            episode.robot_radius, episode.max_speed, episode.dt, self.params)
+                            step.points[hit & ~step.unexplained], step.points[moving],
+                            episode.robot_radius, episode.max_speed, episode.dt, params,
+                            velocities[moving], growth[moving], step.points[settled])
         self.last_choice = choice
         return choice.velocity
+
+    def _track(self, perception: Perception, step: GlobalStep) -> list[TrackedObject]:
+        """This scan folded into the tracker (made at the episode's first step)."""
+        episode = self.episode
+        if episode is None:
+            raise RuntimeError("expected reset(info) before predict, got no episode")
+        if self.tracker is None:
+            self.tracker = ObjectTracker(episode.dt)
+        return self.tracker.update(perception.position, step.points, perception.ranges,
+                                   step.unexplained)
 
     def _diff_command(self, perception: Perception, step: GlobalStep) -> DriveCommand:
         """The diff-drive DWA's ``(v, w)``; braking in the window while there is no path."""

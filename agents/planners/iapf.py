@@ -97,6 +97,39 @@ from agents.planners.unicycle import DriveCommand, guard_scan
 
 
 @dataclass(frozen=True)
+class PredictionParams:
+    """The predictive step of the local planner (:func:`avoid_predicted`).
+
+    :param horizon: a collision predicted later than this is ignored [s].
+    :param ttc_weight: weight of the time-to-collision penalty ``w / ttc`` [m], against the
+        deviation from the field's velocity [m/s].
+    :param margin: kept between the robot's disk and a mover's predicted disk [m].
+    :param speed_samples: candidate speeds (from 0 to the max speed, evenly).
+    :param direction_samples: candidate directions.
+    :param uncertainty: the margin grows by this many velocity standard deviations of the
+        track times half the horizon.
+    """
+
+    horizon: float = 2.0  # [s]
+    ttc_weight: float = 0.5  # [m]
+    margin: float = 0.1  # [m]
+    speed_samples: int = 5
+    direction_samples: int = 24
+    uncertainty: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("horizon", "ttc_weight", "margin", "uncertainty"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+                    math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
+        for name in ("speed_samples", "direction_samples"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 2:
+                raise ValueError(f"{name}: expected an integer >= 2, got {value!r}")
+
+
+@dataclass(frozen=True)
 class IAPFParams:
     """Parameters of the hybrid (units in brackets; the reasons beside the defaults).
 
@@ -145,6 +178,11 @@ class IAPFParams:
     :param guard_obstacle_speed: differential drive only: the speed [m/s] at which the (v, w)
         safety filter (:func:`guard_drive`) lets a return the known map does not explain
         come toward the robot along the path it would brake on.
+    :param prediction: the predictive step on the movers' tracked velocities
+        (:func:`avoid_predicted`), or ``None`` for the reactive planner alone.
+    :param predicted_mover_speed: a fresh object tracked over three scans or more whose
+        filtered speed exceeds this [m/s] enters the prediction (as does any that
+        :meth:`IAPFPolicy.is_mover` calls a mover).
     """
 
     resolution: float = DEFAULT_RESOLUTION  # [m]
@@ -179,6 +217,8 @@ class IAPFParams:
     safety_range: float = 1.0  # [m]
     goal_radius: float = 1.0  # [m]
     guard_obstacle_speed: float = 0.5  # [m/s]: the dynamic suite's fastest mover
+    prediction: PredictionParams | None = PredictionParams()
+    predicted_mover_speed: float = 0.2  # [m/s]
 
     def __post_init__(self) -> None:
         for name in ("resolution", "lookahead", "attraction_gain", "map_repulsion_gain",
@@ -384,10 +424,16 @@ def _nearest_feasible(vx: float, vy: float, lines: list[tuple[tuple[float, float
 def filter_command(episode: EpisodeInfo, known: np.ndarray, position: np.ndarray,
                    command: np.ndarray, points: np.ndarray, unexplained: np.ndarray,
                    objects: list[TrackedObject], safety_clearance: float, safety_time: float,
-                   safety_range: float) -> np.ndarray:
+                   safety_range: float, movers: list[TrackedObject] | None = None,
+                   prediction: PredictionParams | None = None) -> np.ndarray:
     """The safety filter of the module docstring applied to ``command`` [m/s]: the walls and
     the ``known`` circles (K, 3) within ``safety_range``, and every unexplained return of the
-    scan (``points``, ``unexplained``) with the approach speed of its tracked object."""
+    scan (``points``, ``unexplained``) with the approach speed of its tracked object.
+
+    With ``movers`` (tracked objects taken to move) and ``prediction``, the command is first
+    replaced by the velocity of :func:`avoid_predicted` (the movers' predicted positions: a
+    velocity obstacle with a time-to-collision penalty) among those that meet the filter's
+    constraints, then filtered."""
     radius = episode.robot_radius
     reach = safety_range
     rate = 1.0 / safety_time
@@ -413,8 +459,11 @@ def filter_command(episode: EpisodeInfo, known: np.ndarray, position: np.ndarray
         velocity_of = {}
         for obj in objects:
             if obj.age >= 1:
+                # the filter's full velocity once tracked over three scans, before that the
+                # range rate along the line of sight
+                moving = obj.velocity if obj.age >= 2 else obj.radial_speed * obj.direction
                 for beam in obj.beams:
-                    velocity_of[beam] = obj.velocity
+                    velocity_of[beam] = moving
         for beam in np.flatnonzero(unexplained).tolist():
             dx_b = float(points[beam, 0]) - x
             dy_b = float(points[beam, 1]) - y
@@ -431,9 +480,122 @@ def filter_command(episode: EpisodeInfo, known: np.ndarray, position: np.ndarray
                 bound += min(0.0, float(moving[0]) * nx + float(moving[1]) * ny)
             normals.append((nx, ny))
             bounds.append(bound)
+    if movers and prediction is not None:
+        command = avoid_predicted(position, command, movers, radius, episode.max_speed,
+                                  prediction, normals, bounds)
     if not normals:
         return command
     return safety_filter(command, normals, bounds, episode.max_speed)
+
+
+def time_to_collision(position: np.ndarray, velocities: np.ndarray, centers: np.ndarray,
+                      mover_velocities: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """Time [s] until the robot at ``position`` moving at each of ``velocities`` (C, 2) first
+    comes within ``radii`` (M,) of each mover's centre (M, 2) moving at ``mover_velocities``
+    (M, 2), all at constant velocity: (C, M); 0 when within already, ``inf`` when never.
+
+    With ``d = c - p`` and ``w = v - u``, the first root of ``|d - w t| = R``."""
+    offsets = centers - position[None, :]  # (M, 2)
+    relative = velocities[:, None, :] - mover_velocities[None, :, :]  # (C, M, 2)
+    a = np.einsum("cmk,cmk->cm", relative, relative)
+    b = np.einsum("cmk,mk->cm", relative, offsets)
+    c = np.einsum("ij,ij->i", offsets, offsets) - radii * radii  # (M,)
+    discriminant = b * b - a * c[None, :]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        root = (b - np.sqrt(np.maximum(discriminant, 0.0))) / a
+    hit = (discriminant >= 0.0) & (b > 0.0) & (a > 1e-12)
+    ttc = np.where(hit, np.maximum(root, 0.0), math.inf)
+    return np.where(c[None, :] <= 0.0, 0.0, ttc)
+
+
+@functools.lru_cache(maxsize=4)
+def _candidate_velocities(speed_samples: int, direction_samples: int) -> np.ndarray:
+    """Unit-speed candidates: rings of speeds over [0, 1] times evenly spread directions
+    (zero once), (1 + (speed_samples - 1) direction_samples, 2)."""
+    angles = 2.0 * math.pi * np.arange(direction_samples) / direction_samples
+    ring = np.column_stack((np.cos(angles), np.sin(angles)))
+    speeds = np.linspace(0.0, 1.0, speed_samples)[1:]
+    grid = np.concatenate([np.zeros((1, 2))] + [speed * ring for speed in speeds])
+    grid.setflags(write=False)
+    return grid
+
+
+def mover_disks(position: np.ndarray, movers: list[TrackedObject]
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Each mover's centre (M, 2) [m], velocity (M, 2) [m/s], radius (M,) [m] (the distance
+    from its nearest return to the tracked centre, between 0.1 m and 0.5 m) and velocity
+    standard deviation (M,) [m/s]."""
+    centers = np.array([obj.nearest if obj.center is None else obj.center
+                        for obj in movers]).reshape(-1, 2)
+    nearest = np.array([obj.nearest for obj in movers]).reshape(-1, 2)
+    radii = np.clip(np.hypot(*(centers - nearest).T), 0.1, 0.5)
+    velocities = np.array([obj.velocity for obj in movers]).reshape(-1, 2)
+    spread = np.array([obj.velocity_std for obj in movers])
+    return centers, velocities, radii, spread
+
+
+def avoid_predicted(position: np.ndarray, command: np.ndarray, movers: list[TrackedObject],
+                    robot_radius: float, max_speed: float, params: PredictionParams,
+                    normals: list[tuple[float, float]] | None = None,
+                    bounds: list[float] | None = None) -> np.ndarray:
+    """The command [m/s], or, when it would meet a mover's predicted disk within the
+    horizon, the candidate velocity that minimises ``|v - command| + w / ttc(v)`` (the
+    sampling form of the reciprocal velocity obstacle, van den Berg, Lin and Manocha, ICRA
+    2008, with the movers not reciprocating: they do not see the robot). The movers move on
+    at their tracked velocities; ``ttc`` is the time to the first contact of the robot's
+    disk with a mover's grown by ``margin`` plus ``uncertainty`` velocity standard
+    deviations times half the horizon, capped at the horizon (no penalty beyond).
+    Candidates are rings of speeds and directions (stopping among them: *wait*), the command
+    and its slower copies (*yield*); those that break a half-plane ``v . n_i <= b_i`` of the
+    safety filter (walls, known circles, sensed returns) are left out while any meets them.
+    The result passes the filter after."""
+    centers, velocities, radii, spread = mover_disks(position, movers)
+    command = np.asarray(command, dtype=np.float64)
+    distance = np.hypot(*(centers - position[None, :]).T)
+    # only the movers that could be met within the horizon at all
+    closing = max_speed + np.hypot(velocities[:, 0], velocities[:, 1])
+    reach = robot_radius + radii + params.margin + (closing + params.uncertainty * spread) \
+        * params.horizon
+    near = distance <= reach
+    if not near.any():
+        return command
+    centers, velocities, spread = centers[near], velocities[near], spread[near]
+    grown = robot_radius + radii[near] + params.margin
+    # the uncertainty's share of the margin at half the horizon, for every candidate alike
+    radii_t = grown + params.uncertainty * spread * params.horizon * 0.5
+    if float(time_to_collision(position, command[None, :], centers, velocities,
+                               radii_t).min()) >= params.horizon:
+        return command
+    slower = command[None, :] * np.array([[1.0], [0.75], [0.5], [0.25]])
+    candidates = np.concatenate((slower, max_speed * _candidate_velocities(
+        params.speed_samples, params.direction_samples)))
+    ttc = time_to_collision(position, candidates, centers, velocities, radii_t).min(axis=1)
+    penalty = np.where(ttc >= params.horizon, 0.0,
+                       params.ttc_weight / np.maximum(ttc, 1e-3))
+    cost = np.hypot(*(candidates - command[None, :]).T) + penalty
+    if normals:
+        lines = np.array(normals)
+        limits = np.array(bounds if bounds is not None else [])
+        excess = (candidates @ lines.T - limits[None, :]).max(axis=1)
+        ok = excess <= 1e-9
+        if ok.any():
+            cost = np.where(ok, cost, math.inf)
+        else:
+            cost = cost + 10.0 * np.maximum(excess, 0.0)
+    return candidates[int(np.argmin(cost))].copy()
+
+
+def predicted_movers(objects: list[TrackedObject], confirmed: np.ndarray,
+                     mover_speed: float, predicted_mover_speed: float) -> list[TrackedObject]:
+    """The tracked objects whose predicted motion the planner avoids: tracked over three
+    scans or more, *fresh* (fewer than half of their returns on ``confirmed`` cells, (n,) per
+    beam: a static obstacle's surface is confirmed within two scans, a mover's returns keep
+    landing on new cells), and either closing in or receding faster than ``mover_speed``
+    along the line of sight or faster than ``predicted_mover_speed`` by the filter [m/s]."""
+    flags = confirmed.tolist()
+    return [obj for obj in objects
+            if obj.age >= 2 and 2 * sum(flags[beam] for beam in obj.beams) < len(obj.beams)
+            and (obj.speed >= mover_speed or obj.full_speed >= predicted_mover_speed)]
 
 
 def guard_drive(episode: EpisodeInfo, perception: Perception, drive: DriveCommand,
@@ -601,14 +763,16 @@ class IAPFPolicy(LayeredPolicy):
             push_y += scale * float(fresh_push[1]) - fresh_potential * float(gradient[1])
         return np.array((attract_x + push_x, attract_y + push_y))
 
-    def _fresh(self, objects: list[TrackedObject]) -> list[bool]:
+    def _fresh(self, objects: list[TrackedObject], points: np.ndarray | None = None
+               ) -> list[bool]:
         """Whether each object is *fresh*: fewer than half of its returns on confirmed cells
         (a mover's returns keep landing on new cells; a static obstacle's are confirmed within
-        two scans)."""
+        two scans). ``points``: the scan's hit points (this step's by default)."""
         mapper = self.mapper
         if mapper is None or not objects:
             return [False] * len(objects)
-        cells = mapper.grid.spec.flat_of_points(self._scan_points)
+        cells = mapper.grid.spec.flat_of_points(self._scan_points if points is None
+                                                else points)
         confirmed = mapper.confirmed(cells).tolist()
         return [2 * sum(confirmed[beam] for beam in obj.beams) < len(obj.beams)
                 for obj in objects]
@@ -677,5 +841,21 @@ class IAPFPolicy(LayeredPolicy):
         if episode is None:
             raise RuntimeError("expected reset(info) before predict, got no episode")
         p = self.params
+        movers = self.predicted_movers(objects, points) if p.prediction is not None else None
         return filter_command(episode, self._known, position, command, points, unexplained,
-                              objects, p.safety_clearance, p.safety_time, p.safety_range)
+                              objects, p.safety_clearance, p.safety_time, p.safety_range,
+                              movers, p.prediction)
+
+    def predicted_movers(self, objects: list[TrackedObject], points: np.ndarray
+                         ) -> list[TrackedObject]:
+        """The objects whose predicted motion the planner avoids (:func:`predicted_movers`
+        on the mapper's confirmed cells).
+
+        :param points: (n, 2) the scan's hit points [m].
+        """
+        mapper = self.mapper
+        if mapper is None or not objects:
+            return []
+        confirmed = mapper.confirmed(mapper.grid.spec.flat_of_points(points))
+        p = self.params
+        return predicted_movers(objects, confirmed, p.mover_speed, p.predicted_mover_speed)

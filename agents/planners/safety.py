@@ -29,7 +29,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.planners.global_layer import GlobalStep
-from agents.planners.iapf import IAPFParams, filter_command, guard_drive
+from agents.planners.iapf import (
+    IAPFParams,
+    PredictionParams,
+    filter_command,
+    guard_drive,
+    predicted_movers,
+)
 from agents.planners.policy import EpisodeInfo, Perception
 from agents.planners.tracking import ObjectTracker
 from agents.planners.unicycle import DriveCommand
@@ -46,13 +52,19 @@ class ShieldParams:
     :param clearance: the clearance the filter converges to [m].
     :param time: its time constant [s].
     :param range: obstacles within this clearance enter the filter [m].
+    :param prediction: the predictive step on the tracked movers (IAPF's), used when
+        :meth:`SafetyShield.apply` is given the confirmed cells; ``None``: reactive only.
     """
 
     clearance: float = _IAPF.safety_clearance
     time: float = _IAPF.safety_time
     range: float = _IAPF.safety_range
+    prediction: PredictionParams | None = _IAPF.prediction
 
     def __post_init__(self) -> None:
+        if self.prediction is not None and not isinstance(self.prediction, PredictionParams):
+            raise ValueError(f"shield prediction: expected PredictionParams or None, got "
+                             f"{self.prediction!r}")
         for name, low in (("clearance", 0.0), ("time", None), ("range", None)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
@@ -82,20 +94,30 @@ class SafetyShield:
         self.tracker = ObjectTracker(episode.dt)
 
     def apply(self, position: np.ndarray, command: np.ndarray, step: GlobalStep,
-              ranges: np.ndarray) -> np.ndarray:
+              ranges: np.ndarray, confirmed: np.ndarray | None = None) -> np.ndarray:
         """The filtered velocity [m/s] nearest to ``command`` [m/s].
 
         :param step: this control step's output of the global layer (its hit points and
             which returns the known map does not explain).
+        :param confirmed: (n,) per beam, whether its hit point is on a cell the lidar mapper
+            has confirmed (``mapper.confirmed(mapper.grid.spec.flat_of_points(step.points))``
+            of the layer's :class:`agents.planners.mapping.LidarMapper`): with it the filter
+            also avoids the tracked movers' predicted positions as IAPF's does
+            (:func:`agents.planners.iapf.avoid_predicted`); without it, it is reactive only.
         :raises RuntimeError: before the first :meth:`reset`.
         """
         if self.episode is None or self.tracker is None:
             raise RuntimeError("apply: expected reset(episode) first, got no episode")
         objects = self.tracker.update(position, step.points, ranges, step.unexplained)
         p = self.params
+        movers = None
+        if confirmed is not None and p.prediction is not None:
+            movers = predicted_movers(objects, confirmed, _IAPF.mover_speed,
+                                      _IAPF.predicted_mover_speed)
         return filter_command(self.episode, self.episode.known_obstacles, position,
                               np.asarray(command, dtype=np.float64), step.points,
-                              step.unexplained, objects, p.clearance, p.time, p.range)
+                              step.unexplained, objects, p.clearance, p.time, p.range,
+                              movers, p.prediction)
 
     def apply_drive(self, perception: Perception, command: DriveCommand, step: GlobalStep
                     ) -> DriveCommand:

@@ -1,25 +1,37 @@
-"""Objects in the lidar scan and how fast they close in, estimated from successive scans.
+"""Movers in the lidar scan: where they are, how fast they go, estimated from the scans alone.
 
-The dynamic potential field of Ge & Cui ("Dynamic motion planning for mobile robots using
-potential field method", Autonomous Robots 13, 2002) needs each obstacle's velocity; the env
-publishes none, so it is estimated here from the scans alone.
+The planners that predict (IAPF's dynamic repulsion and its velocity-obstacle step, the safety
+filter, DWA's rollout) need each obstacle's velocity; the env publishes none, so it is
+estimated here from the scans alone, by one tracker shared by every planner.
 
 Each scan's unexplained returns (those the known map does not explain: unknown and moving
 obstacles) are cut into *objects*: runs of consecutive beams (cyclic) whose hit points lie
 within ``join_distance`` of the previous one. An object is summarised by its nearest return
-``q`` at range ``d`` along the unit vector ``n`` from the robot. Each object is matched to the
-nearest object of the previous scan whose nearest return lies within ``gate`` of its own
-(greedy, nearest pairs first); a new object starts at rest.
+``q`` at range ``d`` along the unit vector ``n`` from the robot, and by a *centre*
+measurement: the mean ``m`` of its hit points pushed ``body_radius`` farther along the line of
+sight (the hit points lie on the near side of the body). One track may follow several
+neighbouring objects (a person at 2 m spans two or three beams about 0.4 m apart, which the
+``join_distance`` cuts in two): consecutive objects whose facing returns lie within
+``join_distance`` plus the beam spacing at their range are one measurement, and every object
+of it reports the track's estimate.
 
-What is estimated is the object's velocity *along the line of sight*, ``u = v_object . n``. For
-the nearest point of a convex obstacle, ``d(t)`` changes at ``(v_object - v_robot) . n``, so
-``u = (d_t - d_(t-1)) / dt + v_robot . n`` with ``v_robot`` the robot's displacement over the
-step: zero for a static obstacle whatever the robot does (up to the beam spacing: the nearest
-beam's range exceeds the true distance by less than 0.5% at 32 beams), and the approach (or
-retreat) speed of a mover. Across the line of sight nothing useful can be told from 32 beams:
-the nearest return jumps from beam to beam and a static obstacle's returns slide along its
-surface as the robot passes. ``u`` is filtered (an exponential filter with weight ``blend`` on
-each new measurement) and the object's velocity is taken as ``u n``.
+Tracks. Each track carries a constant-velocity Kalman filter of its centre (state ``(x, y,
+v_x, v_y)``, the two axes independent with one shared 2 x 2 covariance: process noise a white
+acceleration of ``acceleration_std``, measurement noise isotropic, ``0.04 m`` plus
+``beam_share`` of the beam spacing at the object's range, since the mean of 1-3 returns on a
+small body moves by up to a beam's spacing across the line of sight). A new track starts at
+rest with velocity standard deviation ``initial_speed_std``. Association is greedy, nearest
+pairs first, between each object's centre and each track's prediction one step on, within a
+gate of ``gate`` plus three predicted position standard deviations. A track not seen coasts on
+its prediction for at most ``max_missed`` scans (a small mover at 4 m falls between two of 32
+beams), so it keeps its velocity when it reappears.
+
+What is reported for each object of the scan (:class:`TrackedObject`): its returns, its
+centre, the filter's velocity, its standard deviation, and the track's age (scans matched).
+Along the line of sight the range rate is also filtered as before (``radial_speed``: ``u =
+(d_t - d_(t-1)) / dt + v_robot . n``, zero for a static obstacle whatever the robot does),
+which the dynamic repulsion's classification uses: it is immune to the centre's drift across
+the line of sight as the robot passes a large static obstacle.
 """
 
 from __future__ import annotations
@@ -40,6 +52,12 @@ class TrackedObject:
         (negative when it closes in).
     :param beams: indices of its beams.
     :param age: scans it has been matched over (0 = first seen).
+    :param direction: unit vector from the robot to ``nearest``.
+    :param track_velocity: the Kalman filter's velocity [m/s], or ``None`` (built by hand:
+        the velocity is then ``radial_speed * direction``).
+    :param velocity_std: the filter's velocity standard deviation per axis [m/s].
+    :param center: the filter's centre estimate [m] (``nearest`` when built by hand).
+    :param track_id: the track's number in this episode (-1 when built by hand).
     """
 
     nearest: np.ndarray
@@ -48,51 +66,142 @@ class TrackedObject:
     beams: list[int] = field(default_factory=list)
     age: int = 0
     direction: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    track_velocity: np.ndarray | None = None
+    velocity_std: float = 0.0
+    center: np.ndarray | None = None
+    track_id: int = -1
 
     @property
     def velocity(self) -> np.ndarray:
-        """The estimated velocity [m/s]: ``u n`` (the part along the line of sight)."""
+        """The estimated velocity [m/s]: the filter's, else ``u n``."""
+        if self.track_velocity is not None:
+            return self.track_velocity
         return self.radial_speed * self.direction
 
     @property
     def speed(self) -> float:
-        """|u| [m/s]."""
+        """|u| [m/s]: the speed along the line of sight."""
         return abs(self.radial_speed)
+
+    @property
+    def full_speed(self) -> float:
+        """|velocity| [m/s]."""
+        velocity = self.velocity
+        return math.hypot(float(velocity[0]), float(velocity[1]))
+
+
+@dataclass
+class _Track:
+    """A constant-velocity Kalman filter of one object's centre (the two axes share the
+    covariance ``(p_pp, p_pv, p_vv)``)."""
+
+    x: float
+    y: float
+    vx: float
+    vy: float
+    p_pp: float
+    p_pv: float
+    p_vv: float
+    age: int = 0
+    missed: int = 0
+    radial_speed: float = 0.0
+    distance: float = 0.0
+    identity: int = 0
+
+    def predict(self, dt: float, acceleration_var: float) -> None:
+        """One step of the constant-velocity model."""
+        self.x += self.vx * dt
+        self.y += self.vy * dt
+        p_pp = self.p_pp + 2.0 * dt * self.p_pv + dt * dt * self.p_vv
+        p_pv = self.p_pv + dt * self.p_vv
+        self.p_pp = p_pp + 0.25 * dt ** 4 * acceleration_var
+        self.p_pv = p_pv + 0.5 * dt ** 3 * acceleration_var
+        self.p_vv = self.p_vv + dt * dt * acceleration_var
+
+    def correct(self, mx: float, my: float, noise_var: float) -> None:
+        """Fold in one measurement of the centre."""
+        innovation_var = self.p_pp + noise_var
+        gain_p = self.p_pp / innovation_var
+        gain_v = self.p_pv / innovation_var
+        rx, ry = mx - self.x, my - self.y
+        self.x += gain_p * rx
+        self.y += gain_p * ry
+        self.vx += gain_v * rx
+        self.vy += gain_v * ry
+        p_pp, p_pv, p_vv = self.p_pp, self.p_pv, self.p_vv
+        self.p_pp = (1.0 - gain_p) * p_pp
+        self.p_pv = (1.0 - gain_p) * p_pv
+        self.p_vv = p_vv - gain_v * p_pv
 
 
 class ObjectTracker:
-    """Cuts each scan's unexplained returns into objects and estimates how fast each closes
-    in (see the module docstring).
+    """Cuts each scan's unexplained returns into objects and tracks them over scans (see the
+    module docstring).
 
     :param dt: control step [s].
     :param join_distance: hit points of neighbouring beams closer than this belong to one
         object [m].
-    :param gate: how far [m] an object's nearest return may be from the previous scan's to
-        match.
-    :param blend: weight of a new measurement in the filter (0-1].
+    :param gate: the association gate's fixed part [m] (three predicted standard deviations
+        are added).
+    :param blend: weight of a new measurement in the range-rate filter (0-1].
     :param max_speed: estimates are capped at this speed [m/s].
+    :param body_radius: how far behind its returns an object's centre is taken to be [m] (a
+        person's radius).
+    :param acceleration_std: the constant-velocity model's white acceleration [m/s^2].
+    :param initial_speed_std: a new track's velocity standard deviation per axis [m/s].
+    :param beam_share: the centre measurement's noise across the line of sight, as a share of
+        the beam spacing at the object's range.
+    :param max_missed: scans a track coasts unseen before it is dropped.
+    :param beam_spacing: angle between two beams [rad] (32 beams by default).
     """
 
     def __init__(self, dt: float, join_distance: float = 0.4, gate: float = 0.5,
-                 blend: float = 0.5, max_speed: float = 2.5) -> None:
+                 blend: float = 0.5, max_speed: float = 2.5, body_radius: float = 0.3,
+                 acceleration_std: float = 0.8, initial_speed_std: float = 1.0,
+                 beam_share: float = 0.25, max_missed: int = 3,
+                 beam_spacing: float = 2.0 * math.pi / 32) -> None:
         for name, value in (("dt", dt), ("join_distance", join_distance), ("gate", gate),
-                            ("max_speed", max_speed)):
+                            ("max_speed", max_speed), ("acceleration_std", acceleration_std),
+                            ("initial_speed_std", initial_speed_std),
+                            ("beam_spacing", beam_spacing)):
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name}: expected a positive number, got {value}")
+        for name, value in (("body_radius", body_radius), ("beam_share", beam_share)):
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name}: expected a number >= 0, got {value}")
         if not (0.0 < blend <= 1.0):
             raise ValueError(f"blend: expected a weight in (0, 1], got {blend}")
+        if isinstance(max_missed, bool) or not isinstance(max_missed, int) or max_missed < 0:
+            raise ValueError(f"max_missed: expected an integer >= 0, got {max_missed!r}")
         self.dt = float(dt)
         self.join_distance = float(join_distance)
         self.gate = float(gate)
         self.blend = float(blend)
         self.max_speed = float(max_speed)
+        self.body_radius = float(body_radius)
+        self.acceleration_var = float(acceleration_std) ** 2
+        self.initial_speed_var = float(initial_speed_std) ** 2
+        self.beam_share = float(beam_share)
+        self.max_missed = max_missed
+        self.beam_spacing = float(beam_spacing)
         self.objects: list[TrackedObject] = []
+        self._tracks: list[_Track] = []
         self._position: np.ndarray | None = None
+        self._next_id = 0
 
     def reset(self) -> None:
         """Forget every object (a new episode)."""
         self.objects = []
+        self._tracks = []
         self._position = None
+        self._next_id = 0
+
+    @property
+    def coasting(self) -> list[tuple[np.ndarray, np.ndarray, float]]:
+        """The tracks not seen in this scan but kept (centre [m], velocity [m/s], velocity
+        standard deviation [m/s]) for those tracked over two scans or more."""
+        return [(np.array((t.x, t.y)), np.array((t.vx, t.vy)), math.sqrt(t.p_vv))
+                for t in self._tracks if t.missed > 0 and t.age >= 2]
 
     def update(self, position: np.ndarray, points: np.ndarray, ranges: np.ndarray,
                unexplained: np.ndarray) -> list[TrackedObject]:
@@ -116,11 +225,50 @@ class ObjectTracker:
             scale = 1.0 / max(distance, 1e-9)
             current.append(TrackedObject(np.array((qx, qy)), distance, 0.0, beams, 0,
                                          np.array(((qx - x) * scale, (qy - y) * scale))))
-        if self._position is not None:
-            self._match(current, x - float(self._position[0]), y - float(self._position[1]))
+        clusters = self._clusters(groups, xs, ys, distances, len(distances))
+        measurements: list[tuple[float, float, float]] = []
+        for cluster in clusters:
+            beams = [beam for index in cluster for beam in groups[index]]
+            mx = sum(xs[b] for b in beams) / len(beams)
+            my = sum(ys[b] for b in beams) / len(beams)
+            reach = math.hypot(mx - x, my - y)
+            if reach > 1e-9:
+                mx += self.body_radius * (mx - x) / reach
+                my += self.body_radius * (my - y) / reach
+            sigma = 0.04 + self.beam_share * self.beam_spacing * reach
+            measurements.append((mx, my, sigma * sigma))
+        moved = ((0.0, 0.0) if self._position is None
+                 else (x - float(self._position[0]), y - float(self._position[1])))
+        self._associate(current, clusters, measurements, moved)
         self._position = np.array((x, y))
         self.objects = current
         return current
+
+    def _clusters(self, groups: list[list[int]], xs: list[float], ys: list[float],
+                  distances: list[float], count: int) -> list[list[int]]:
+        """The objects one track follows: consecutive objects (neighbouring beams) whose
+        facing returns lie within ``join_distance`` plus the beam spacing at their range (a
+        person at 2 m spans two or three beams about 0.4 m apart, which cut it in two)."""
+        if not groups:
+            return []
+        clusters: list[list[int]] = [[0]]
+        spacing = self.beam_spacing
+
+        def close(a: int, b: int) -> bool:
+            last, first = groups[a][-1], groups[b][0]
+            if (first - last) % count != 1:
+                return False
+            limit = self.join_distance + spacing * max(distances[last], distances[first])
+            return (xs[last] - xs[first]) ** 2 + (ys[last] - ys[first]) ** 2 <= limit * limit
+
+        for index in range(1, len(groups)):
+            if close(index - 1, index):
+                clusters[-1].append(index)
+            else:
+                clusters.append([index])
+        if len(clusters) > 1 and close(len(groups) - 1, 0):
+            clusters[0] = clusters.pop() + clusters[0]
+        return clusters
 
     def _groups(self, points: np.ndarray, unexplained: np.ndarray) -> list[list[int]]:
         """Runs of consecutive unexplained beams (cyclic) with close hit points."""
@@ -150,38 +298,108 @@ class ObjectTracker:
                 groups.append([index])
         return groups
 
-    def _match(self, current: list[TrackedObject], moved_x: float, moved_y: float) -> None:
-        """Match the scan's objects to the previous scan's, then update their filters.
+    def _associate(self, current: list[TrackedObject], clusters: list[list[int]],
+                   measurements: list[tuple[float, float, float]],
+                   moved: tuple[float, float]) -> None:
+        """Predict every track one step, match the scan's objects to them (greedy, nearest
+        pairs first, gated), correct the matched, start tracks for the rest, drop the lost.
 
-        :param moved_x: the robot's displacement along x since the previous scan [m].
+        :param moved: the robot's displacement since the previous scan [m].
         """
-        previous = self.objects
-        if not previous or not current:
-            return
         dt = self.dt
+        tracks = self._tracks
+        for track in tracks:
+            track.predict(dt, self.acceleration_var)
         pairs = []
-        for i, obj in enumerate(current):
-            cx, cy = float(obj.nearest[0]), float(obj.nearest[1])
-            for j, old in enumerate(previous):
-                # where the old nearest point would be had it kept its radial speed
-                step = old.radial_speed * dt
-                px = float(old.nearest[0]) + step * float(old.direction[0])
-                py = float(old.nearest[1]) + step * float(old.direction[1])
-                distance = math.hypot(cx - px, cy - py)
-                if distance <= self.gate:
+        for i, (mx, my, _) in enumerate(measurements):
+            for j, track in enumerate(tracks):
+                distance = math.hypot(mx - track.x, my - track.y)
+                if distance <= self.gate + 3.0 * math.sqrt(track.p_pp):
                     pairs.append((distance, i, j))
         pairs.sort()
-        used_current: set[int] = set()
-        used_previous: set[int] = set()
+        matched: dict[int, int] = {}
+        used: set[int] = set()
         for _, i, j in pairs:
-            if i in used_current or j in used_previous:
+            if i in matched or j in used:
                 continue
-            used_current.add(i)
-            used_previous.add(j)
-            obj, old = current[i], previous[j]
-            # u = d-dot + v_robot . n, the robot's velocity from its displacement
-            approach = (moved_x * float(obj.direction[0]) + moved_y * float(obj.direction[1]))
-            measured = (obj.distance - old.distance + approach) / dt
-            speed = (1.0 - self.blend) * old.radial_speed + self.blend * measured
-            obj.radial_speed = max(-self.max_speed, min(self.max_speed, speed))
-            obj.age = old.age + 1
+            matched[i] = j
+            used.add(j)
+        cap = self.max_speed
+        kept: list[_Track] = []
+        for j, track in enumerate(tracks):
+            if j not in used:
+                track.missed += 1
+                if track.missed <= self.max_missed:
+                    kept.append(track)
+        for i, (cluster, (mx, my, noise_var)) in enumerate(zip(clusters, measurements,
+                                                               strict=True)):
+            members = [current[index] for index in cluster]
+            obj = min(members, key=lambda member: member.distance)
+            j = matched.get(i)
+            if j is None:
+                track = _Track(mx, my, 0.0, 0.0, noise_var, 0.0, self.initial_speed_var,
+                               identity=self._next_id)
+                self._next_id += 1
+            else:
+                track = tracks[j]
+                track.correct(mx, my, noise_var)
+                speed = math.hypot(track.vx, track.vy)
+                if speed > cap:
+                    track.vx *= cap / speed
+                    track.vy *= cap / speed
+                if track.missed == 0:
+                    # u = d-dot + v_robot . n, the robot's velocity from its displacement
+                    approach = moved[0] * float(obj.direction[0]) + moved[1] * float(
+                        obj.direction[1])
+                    measured = (obj.distance - track.distance + approach) / dt
+                    radial = (1.0 - self.blend) * track.radial_speed + self.blend * measured
+                    track.radial_speed = max(-cap, min(cap, radial))
+                track.age += 1
+                track.missed = 0
+            track.distance = obj.distance
+            kept.append(track)
+            for member in members:
+                member.radial_speed = track.radial_speed
+                member.age = track.age
+                member.track_velocity = np.array((track.vx, track.vy))
+                member.velocity_std = math.sqrt(track.p_vv)
+                member.center = np.array((track.x, track.y))
+                member.track_id = track.identity
+        self._tracks = kept
+
+
+def return_motion(objects: list[TrackedObject], count: int, confirmed: np.ndarray | None,
+                  min_age: int = 2, static_speed: float = 0.15,
+                  untracked_speed: float = 0.5, uncertainty: float = 1.0,
+                  floor: float = 0.1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """How each of a scan's ``count`` returns is predicted to move, from the tracker's
+    objects: ``(velocities (n, 2) [m/s], growth (n,) [m/s], static (n,) bool)``.
+
+    - an object tracked over ``min_age`` scans or more whose returns are mostly on
+      ``confirmed`` cells (the mapper's: a static surface is hit scan after scan) and whose
+      range rate is below ``static_speed`` is static: velocity 0, no growth;
+    - another object tracked that long moves at its filter's velocity, grown by
+      ``uncertainty`` times the filter's velocity standard deviation (at least ``floor``, at
+      most ``untracked_speed``) per second;
+    - a return of an object seen for fewer scans, or of none, is not yet measured: velocity
+      0, grown by ``untracked_speed`` (the worst case the planners assumed before tracking).
+
+    Returns not in any object (explained by the known map, or no return) get velocity 0 and
+    growth ``untracked_speed``; the caller picks the returns it predicts.
+    """
+    velocities = np.zeros((count, 2))
+    growth = np.full(count, float(untracked_speed))
+    static = np.zeros(count, dtype=bool)
+    flags = None if confirmed is None else confirmed.tolist()
+    for obj in objects:
+        if obj.age < min_age or not obj.beams:
+            continue
+        beams = obj.beams
+        if flags is not None and obj.speed < static_speed and \
+                2 * sum(flags[beam] for beam in beams) >= len(beams):
+            growth[beams] = 0.0
+            static[beams] = True
+            continue
+        velocities[beams] = obj.velocity
+        growth[beams] = min(max(floor, uncertainty * obj.velocity_std), untracked_speed)
+    return velocities, growth, static

@@ -102,14 +102,18 @@ def test_shield_gives_iapfs_filtered_command_on_the_same_inputs(seed: int, time:
         action, _ = iapf.predict(observation)
         position, ranges, step = iapf.seen
         command, expected = iapf.call
-        np.testing.assert_array_equal(shield.apply(position, command, step, ranges), expected)
+        mapper = iapf.mapper
+        assert mapper is not None
+        confirmed = mapper.confirmed(mapper.grid.spec.flat_of_points(step.points))
+        np.testing.assert_array_equal(shield.apply(position, command, step, ranges, confirmed),
+                                      expected)
         filtered += int(not np.array_equal(expected, command))
         nearest = int(np.argmin(ranges))
         probe = iapf.episode.max_speed * iapf.episode.beam_directions[nearest]
         probe_expected = iapf.filtered(position, probe, step.points, step.unexplained,
                                        iapf.objects)
-        np.testing.assert_array_equal(probe_shield.apply(position, probe, step, ranges),
-                                      probe_expected)
+        np.testing.assert_array_equal(
+            probe_shield.apply(position, probe, step, ranges, confirmed), probe_expected)
         probed += int(not np.array_equal(probe_expected, probe))
         # the movers' approach speed enters the filter: the tracker must agree with IAPF's
         assert shield.tracker is not None

@@ -1,0 +1,133 @@
+"""The lidar tracker (:mod:`agents.planners.tracking`): from the env's scans alone, a mover's
+velocity estimate converges, a static obstacle reads as static, tracks survive a scan without
+a return and new objects start unmeasured; its predictions per return feed the planners."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import iapf_gym  # noqa: F401  (registers the envs)
+from agents.planners.global_layer import GlobalLayer
+from agents.planners.policy import EpisodeInfo, decode_observation
+from agents.planners.tracking import ObjectTracker, TrackedObject, return_motion
+
+
+def _mover_scenario(velocity: tuple[float, float], center: tuple[float, float]
+                    ) -> dict[str, object]:
+    """An empty room, the robot standing at (5, 5), one unknown mover of radius 0.3 m."""
+    return {"name": "mover", "size": [20.0, 12.0], "robot_radius": 0.2, "start": [5.0, 5.0],
+            "goal": [18.0, 10.0],
+            "obstacles": [{"center": list(center), "radius": 0.3, "known": False,
+                           "velocity": list(velocity)}]}
+
+
+def _track(scenario: dict[str, object], steps: int) -> list[list[TrackedObject]]:
+    """The robot stands still; each step's scan goes through the global layer's
+    classification (the known map explains nothing here) and the tracker."""
+    env = gym.make("IAPF-Nav-v0")
+    try:
+        observation, info = env.reset(seed=0, options={"scenario": scenario})
+        episode = EpisodeInfo.from_info(info)
+        layer = GlobalLayer()
+        layer.reset(episode)
+        tracker = ObjectTracker(episode.dt)
+        history = []
+        for step in range(steps):
+            perception = decode_observation(episode, observation)
+            out = layer.update(perception.position, perception.ranges, step,
+                               perception.beam_directions)
+            history.append(tracker.update(perception.position, out.points, perception.ranges,
+                                          out.unexplained))
+            observation, *_ = env.step(np.zeros(2, dtype=np.float32))
+    finally:
+        env.close()
+    return history
+
+
+@pytest.mark.parametrize(("velocity", "center"), [((0.0, 1.0), (7.0, 2.5)),
+                                                  ((-0.8, 0.0), (8.5, 6.0)),
+                                                  ((0.6, -0.6), (3.0, 8.0))])
+def test_a_movers_velocity_converges_from_lidar_points_alone(
+        velocity: tuple[float, float], center: tuple[float, float]) -> None:
+    """Crossing, approaching and diagonal movers at 0.85-1 m/s: after 15 scans the filter's
+    velocity is within 0.25 m/s of the truth (the range-rate estimate alone, the tracker's
+    before, saw only the part along the line of sight)."""
+    history = _track(_mover_scenario(velocity, center), 25)
+    truth = np.array(velocity)
+    errors = []
+    identities = {obj.track_id for objects in history[15:] for obj in objects}
+    assert len(identities) == 1  # one track all along (the objects it spans may be two)
+    for objects in history[15:]:
+        assert objects
+        obj = objects[0]
+        assert obj.age >= 10  # (a far mover may fall between two beams for a scan)
+        errors.append(float(np.hypot(*(obj.velocity - truth))))
+    assert float(np.median(errors)) < 0.25, errors
+    assert max(errors) < 0.4, errors
+    # the uncertainty shrinks as scans come in
+    first_seen = next(objects for objects in history if objects)
+    assert history[-1][0].velocity_std < 0.5 * first_seen[0].velocity_std
+
+
+def test_a_static_obstacle_reads_as_static() -> None:
+    scenario = {"name": "still", "size": [20.0, 12.0], "robot_radius": 0.2,
+                "start": [5.0, 5.0], "goal": [18.0, 10.0],
+                "obstacles": [{"center": [7.0, 6.0], "radius": 0.5, "known": False}]}
+    history = _track(scenario, 20)
+    obj = history[-1][0]
+    assert obj.full_speed < 0.1
+    assert abs(obj.radial_speed) < 0.05
+
+
+def test_a_track_coasts_over_a_missed_scan_and_keeps_its_velocity() -> None:
+    """A synthetic point mover at 1 m/s along x, absent from one scan: the track is the same
+    after it and its estimate is kept."""
+    tracker = ObjectTracker(0.1)
+    robot = np.array([0.0, 0.0])
+    points = np.array([[3.0, 0.0], [0.0, 5.0]])  # the second beam: no return
+    ranges = np.array([3.0, 5.0])
+    identity = None
+    for step in range(20):
+        x = 3.0 + 0.1 * step
+        if step == 12:  # between two beams for one scan
+            objects = tracker.update(robot, points, ranges, np.array([False, False]))
+            assert objects == []
+            assert len(tracker.coasting) == 1
+            continue
+        scan = np.array([[x, 0.0], [0.0, 5.0]])
+        objects = tracker.update(robot, scan, np.array([x, 5.0]), np.array([True, False]))
+        assert len(objects) == 1
+        if identity is None:
+            identity = objects[0].track_id
+        assert objects[0].track_id == identity
+    assert abs(float(objects[0].velocity[0]) - 1.0) < 0.15
+    assert abs(float(objects[0].velocity[1])) < 0.1
+
+
+def test_return_motion_predicts_tracked_returns_and_grows_the_rest() -> None:
+    mover = TrackedObject(np.array([2.0, 0.0]), 2.0, -0.5, [0, 1], 5, np.array([1.0, 0.0]),
+                          np.array([-0.5, 0.3]), 0.2)
+    still = TrackedObject(np.array([0.0, 2.0]), 2.0, 0.0, [2], 5, np.array([0.0, 1.0]),
+                          np.array([0.3, 0.0]), 0.2)
+    young = TrackedObject(np.array([-2.0, 0.0]), 2.0, 0.0, [3], 1, np.array([-1.0, 0.0]),
+                          np.array([0.9, 0.0]), 0.9)
+    confirmed = np.array([False, False, True, False, False])
+    velocities, growth, static = return_motion([mover, still, young], 5, confirmed,
+                                               untracked_speed=0.5, floor=0.1)
+    np.testing.assert_allclose(velocities[0], [-0.5, 0.3])
+    np.testing.assert_allclose(velocities[1], [-0.5, 0.3])
+    assert growth[0] == pytest.approx(0.2)
+    assert static.tolist() == [False, False, True, False, False]
+    assert growth[2] == 0.0 and np.all(velocities[2] == 0.0)  # on confirmed cells, slow
+    assert growth[3] == 0.5 and np.all(velocities[3] == 0.0)  # not yet measured
+
+
+def test_bad_parameters_name_the_field() -> None:
+    with pytest.raises(ValueError, match="max_missed"):
+        ObjectTracker(0.1, max_missed=-1)
+    with pytest.raises(ValueError, match="acceleration_std"):
+        ObjectTracker(0.1, acceleration_std=math.nan)
