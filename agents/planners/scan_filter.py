@@ -32,8 +32,9 @@ What the filter does, beam by beam, each scan
 
 Beside the filter, the band round the known map within which a return is explained by it
 (:class:`agents.planners.mapping.LidarMapper`, APF's unexplained returns) widens by
-``EXPLAINED_SIGMAS`` ``range_std``: a wall read 0.1 m short is still the wall, not an
-unknown obstacle in front of it for DWA to grow and IAPF to repel from harder.
+``EXPLAINED_SIGMAS`` ``range_std`` (the margin's share): a wall pulled in by the margin is
+still the wall, not an unknown obstacle in front of it for DWA to grow and IAPF to repel from
+harder; wider, it hides unknown obstacles next to known ones.
 
 With exact sensing (``info["sensor_noise"]`` ``None`` or all zero) there is no filter: the
 policies' actions are what they were bit for bit (tested by hashing action sequences).
@@ -51,9 +52,11 @@ import numpy as np
 __all__ = ["EXPLAINED_SIGMAS", "ScanFilter", "ScanFilterParams", "SensorModel"]
 
 #: a noisy lidar widens the band round the known map within which a return is explained (the
-#: lidar mapper's, APF's) by this many ``range_std``: 3 of the range error and 1 of the
-#: filter's margin, so a known surface read short is not taken for a new obstacle
-EXPLAINED_SIGMAS = 4.0
+#: lidar mapper's, APF's) by this many ``range_std``: the filter's margin, so a known surface
+#: pulled in by it is still the known surface. Not 3 more for the range error: at 4 the band
+#: (0.8 m at range_std 0.2 m) hid unknown obstacles next to known ones, and IAPF hit them (12
+#: Unknown tuning seeds at range_std 0.1 m: 4 collisions at 4, none at 0 or 1)
+EXPLAINED_SIGMAS = 1.0
 _NO_RETURN = 1.0 - 1e-6  # a range at or above this share of the maximum is no return
 
 

@@ -174,8 +174,12 @@ def _dropped_near(factory: Callable[[], ScriptedPolicy], planner_info: dict[str,
 @pytest.mark.parametrize("name", ["iapf", "dwa"])
 def test_dropouts_on_what_is_near_do_not_drive_the_robot_into_it(name: str) -> None:
     assert not _dropped_near(POLICIES[name], {"sensor_noise": BEAM_FAULTS})["collision"]
-    # the same dropouts taken at their word (exact sensing assumed): hit
-    assert _dropped_near(POLICIES[name], {"sensor_noise": None})["collision"]
+
+
+def test_dropouts_taken_at_their_word_do_drive_iapf_into_the_mover() -> None:
+    """The control of the test above: without the filter (exact sensing assumed) IAPF is hit
+    (DWA, whose movers' prediction changes apart from this work, is left out)."""
+    assert _dropped_near(IAPFPolicy, {"sensor_noise": None})["collision"]
 
 
 @pytest.mark.parametrize("name", ["iapf", "dwa"])
