@@ -93,7 +93,13 @@ from agents.planners.global_layer import GlobalLayerParams, GlobalStep, LayeredP
 from agents.planners.occupancy import DEFAULT_RESOLUTION, CostModel
 from agents.planners.policy import EpisodeInfo, Perception
 from agents.planners.tracking import ObjectTracker, TrackedObject
-from agents.planners.unicycle import DriveCommand, guard_scan
+from agents.planners.unicycle import (
+    DriveCommand,
+    DriveLimits,
+    arc_rollout,
+    guard_scan,
+    velocity_window,
+)
 
 
 @dataclass(frozen=True)
@@ -585,6 +591,71 @@ def avoid_predicted(position: np.ndarray, command: np.ndarray, movers: list[Trac
     return candidates[int(np.argmin(cost))].copy()
 
 
+def avoid_predicted_drive(perception: Perception, drive: DriveCommand,
+                          movers: list[TrackedObject], obstacles: np.ndarray,
+                          world_size: np.ndarray, robot_radius: float, limits: DriveLimits,
+                          dt: float, params: PredictionParams,
+                          samples: tuple[int, int] = (7, 9)) -> DriveCommand:
+    """The differential-drive form of :func:`avoid_predicted`: ``drive``, or, when its arc
+    (the command held, :func:`agents.planners.unicycle.arc_rollout`) meets a mover's
+    predicted disk within the horizon, the ``(v, w)`` of the dynamic window (forward and
+    reverse: the robot cannot step aside, so it turns, brakes or backs off) that minimises
+    ``|v - v_d| / v_max + |w - w_d| / w_max + w / ttc``, among the arcs that keep clear of the
+    static ``obstacles`` (K, 3) (returns as radius 0, known circles) and the walls for
+    ``params.horizon / 2``. The (v, w) guard checks the result after.
+
+    :param samples: grid of the window, speeds x turn rates.
+    """
+    centers, velocities, radii, spread = mover_disks(perception.position, movers)
+    x, y = float(perception.position[0]), float(perception.position[1])
+    count = max(2, round(params.horizon / dt))
+    times = dt * np.arange(1, count + 1)
+    grown = robot_radius + radii + params.margin + params.uncertainty * spread * 0.5 \
+        * params.horizon
+
+    def first_contact(paths: np.ndarray) -> np.ndarray:
+        """(C,) time of the first sample within a mover's grown disk (inf: none)."""
+        future = centers[None, :, :] + times[:, None, None] * velocities[None, :, :]  # H,M,2
+        dx = paths[:, :, None, 0] - future[None, :, :, 0]
+        dy = paths[:, :, None, 1] - future[None, :, :, 1]
+        inside = (dx * dx + dy * dy < (grown * grown)[None, None, :]).any(axis=2)
+        return np.where(inside.any(axis=1), times[np.argmax(inside, axis=1)], math.inf)
+
+    asked = np.array([[drive.speed, drive.turn_rate]])
+    paths, _ = arc_rollout(x, y, perception.heading, asked, times)
+    if float(first_contact(paths)[0]) >= params.horizon:
+        return drive
+    v_low, v_high, w_low, w_high = velocity_window(perception.speed, perception.turn_rate,
+                                                   limits, dt)
+    speeds = np.linspace(v_low, v_high, samples[0])
+    turns = np.linspace(w_low, w_high, samples[1])
+    grid = np.column_stack((np.repeat(speeds, len(turns)), np.tile(turns, len(speeds))))
+    candidates = np.concatenate((asked, grid))
+    paths, _ = arc_rollout(x, y, perception.heading, candidates, times)
+    ttc = first_contact(paths)
+    penalty = np.where(ttc >= params.horizon, 0.0, params.ttc_weight / np.maximum(ttc, 1e-3))
+    cost = (np.abs(candidates[:, 0] - drive.speed) / limits.max_forward_speed
+            + np.abs(candidates[:, 1] - drive.turn_rate) / limits.max_turn_rate + penalty)
+    early = paths[:, : max(1, count // 2)]
+    clear = np.full(len(candidates), True)
+    if len(obstacles):
+        dx = early[:, :, None, 0] - obstacles[None, None, :, 0]
+        dy = early[:, :, None, 1] - obstacles[None, None, :, 1]
+        gaps = np.sqrt(dx * dx + dy * dy) - obstacles[None, None, :, 2] - robot_radius
+        now = float((np.hypot(obstacles[:, 0] - x, obstacles[:, 1] - y) - obstacles[:, 2]
+                     - robot_radius).min())
+        clear &= gaps.min(axis=(1, 2)) >= min(params.margin, now) - 1e-9
+    width, height = float(world_size[0]), float(world_size[1])
+    walls = np.minimum(np.minimum(early[..., 0], width - early[..., 0]),
+                       np.minimum(early[..., 1], height - early[..., 1])) - robot_radius
+    clear &= walls.min(axis=1) >= min(params.margin, min(x, width - x, y, height - y)
+                                      - robot_radius) - 1e-9
+    if clear.any():
+        cost = np.where(clear, cost, math.inf)
+    index = int(np.argmin(cost))
+    return DriveCommand(float(candidates[index, 0]), float(candidates[index, 1]))
+
+
 def predicted_movers(objects: list[TrackedObject], confirmed: np.ndarray,
                      mover_speed: float, predicted_mover_speed: float) -> list[TrackedObject]:
     """The tracked objects whose predicted motion the planner avoids: tracked over three
@@ -667,17 +738,41 @@ class IAPFPolicy(LayeredPolicy):
         self._attraction_point = step.target
         force = self.local_force(perception.position, step.target, objects)
         command = speed_mapping(force, episode.max_speed)
-        command = self.filtered(perception.position, command, step.points, step.unexplained,
-                                objects)
         if not episode.is_diff:
-            return command
-        # diff drive: the filtered velocity through the controller, then the arc it will
-        # drive checked against the scan, the known map and the walls
+            return self.filtered(perception.position, command, step.points, step.unexplained,
+                                 objects)
+        # diff drive: the filtered velocity (reactive: the predictive step is taken in (v, w)
+        # below) through the controller, the arc it will drive steered clear of the movers'
+        # predicted disks, then checked against the scan, the known map and the walls
+        p = self.params
+        command = filter_command(episode, self._known, perception.position, command,
+                                 step.points, step.unexplained, objects, p.safety_clearance,
+                                 p.safety_time, p.safety_range)
         drive = self.drive_of(command, perception)
+        if p.prediction is not None and episode.drive_limits is not None:
+            movers = self.predicted_movers(objects, step.points)
+            if movers:
+                drive = avoid_predicted_drive(
+                    perception, drive, movers, self._static_circles(perception, step, movers),
+                    episode.world_size, episode.robot_radius, episode.drive_limits,
+                    episode.dt, p.prediction)
         grid = self.grid
         return guard_drive(episode, perception, drive, step.points, self._may_move(step),
                            self.params.safety_clearance, self.params.guard_obstacle_speed,
                            None if grid is None else grid.sensed_points)
+
+    def _static_circles(self, perception: Perception, step: GlobalStep,
+                        movers: list[TrackedObject]) -> np.ndarray:
+        """(K, 3) what the predictive step keeps clear of besides the movers: the scan's
+        returns within 2 m not on a mover (radius 0) and the known circles."""
+        episode = self.episode
+        if episode is None:
+            raise RuntimeError("expected reset(info) before predict, got no episode")
+        hit = perception.ranges < min(2.0, episode.lidar_max_range * (1.0 - 1e-6))
+        for obj in movers:
+            hit[obj.beams] = False
+        returns = step.points[hit]
+        return np.vstack((np.column_stack((returns, np.zeros(len(returns)))), self._known))
 
     def _may_move(self, step: GlobalStep) -> np.ndarray:
         """The unexplained returns not on a confirmed cell: those that may be a mover's (a

@@ -319,3 +319,61 @@ def test_the_diff_dwa_commands_stay_in_the_window_and_admissible() -> None:
                 break
     finally:
         env.close()
+
+
+# -- prediction (issue 21) ----------------------------------------------------------------------
+def test_the_rollout_rejects_a_cell_that_meets_a_predicted_mover() -> None:
+    """A return 0.8 m ahead and 0.8 m to the right, crossing at 1 m/s: full speed straight
+    on meets it at t = 0.8 s, within mover_time, so that cell is inadmissible; the same return
+    static, or grown at the old worst case of 0.5 m/s, leaves it admissible (the fixed
+    growth could not tell a crosser from a bystander). The choice keeps clear of it."""
+    position, velocity = np.zeros(2), np.array([1.0, 0.0])
+    target = np.array([5.0, 0.0])
+    crosser = np.array([[0.8, -0.8]])
+    params = DWAParams()
+    predicted = dwa_choose(position, velocity, target, NO_POINTS, crosser, 0.2, 1.0, 0.1,
+                           params, np.array([[0.0, 1.0]]), np.array([0.1]))
+    straight = np.flatnonzero(np.all(np.isclose(predicted.candidates, [1.0, 0.0]), axis=1))
+    assert straight.size and not predicted.admissible[straight[0]]
+    assert predicted.free_time[straight[0]] < params.mover_time
+    worst_case = dwa_choose(position, velocity, target, NO_POINTS, crosser, 0.2, 1.0, 0.1,
+                            params)
+    assert worst_case.admissible[straight[0]]
+    static = dwa_choose(position, velocity, target, crosser, NO_POINTS, 0.2, 1.0, 0.1, params)
+    assert static.admissible[straight[0]]
+    # what it takes does not meet the crosser within the horizon
+    chosen = predicted.velocity
+    times = rollout_times(params.horizon, 0.1)
+    robot = chosen[None, :] * times[:, None]
+    mover = crosser[0][None, :] + np.array([0.0, 1.0])[None, :] * times[:, None]
+    assert np.hypot(*(robot - mover).T).min() > 0.2 + params.hit_margin
+
+
+def test_a_receding_mover_is_not_trusted_to_clear_the_way() -> None:
+    """A walker 0.5 m ahead going the same way at 0.8 m/s: its velocity away from the robot
+    is dropped (receding_share 1), so full speed behind it is inadmissible."""
+    position, velocity = np.zeros(2), np.array([1.0, 0.0])
+    ahead = np.array([[0.5, 0.0]])
+    params = DWAParams()
+    choice = dwa_choose(position, velocity, np.array([5.0, 0.0]), NO_POINTS, ahead, 0.2, 1.0,
+                        0.1, params, np.array([[0.8, 0.0]]), np.array([0.1]))
+    straight = np.flatnonzero(np.all(np.isclose(choice.candidates, [1.0, 0.0]), axis=1))[0]
+    assert not choice.admissible[straight]
+    trusting = dwa_choose(position, velocity, np.array([5.0, 0.0]), NO_POINTS, ahead, 0.2,
+                          1.0, 0.1, DWAParams(receding_share=0.0), np.array([[0.8, 0.0]]),
+                          np.array([0.0]))
+    assert trusting.free_time[straight] > choice.free_time[straight]
+
+
+def test_dwa_avoids_a_crosser_on_a_hand_built_scenario() -> None:
+    """A mover timed to cross the robot's line where the robot would be at 1 m/s."""
+    episode = run_episode(DWAPolicy(), scenario=CROSSER, max_steps=300)
+    assert not episode.collision, episode.outcome
+    assert episode.success
+
+
+CROSSER: dict[str, object] = {
+    "name": "crosser", "size": [16.0, 10.0], "robot_radius": 0.2, "start": [2.0, 5.0],
+    "goal": [13.0, 5.0],
+    "obstacles": [{"center": [6.0, 1.2], "radius": 0.3, "known": False,
+                   "velocity": [0.0, 1.0]}]}

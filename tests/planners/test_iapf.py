@@ -18,6 +18,7 @@ from agents.planners.iapf import (
     repulsion,
     safety_filter,
 )
+from iapf_gym.scenario import Scenario
 from tests.planners.helpers import (
     DOORWAY,
     GOAL_NEAR_OBSTACLE,
@@ -341,3 +342,104 @@ def test_the_trap_holds_for_the_diff_robot_apf_stalls_and_iapf_escapes(seed: int
     apf = run_episode(APFPolicy(), "IAPF-Nav-Trap-Diff-v0", seed)
     assert not apf.success and not apf.collision  # the local minimum: stuck, untouched
     assert run_episode(IAPFPolicy(), "IAPF-Nav-Trap-Diff-v0", seed).success
+
+
+# -- prediction (issue 21) ----------------------------------------------------------------------
+def _crossing(velocity: tuple[float, float], center: tuple[float, float],
+              kinematics: str | None = None) -> Scenario:
+    """A 16 m x 10 m room, start (2, 5), goal (13, 5), one unknown mover of radius 0.3 m."""
+    scenario: dict[str, object] = {
+        "name": "mover", "size": [16.0, 10.0], "robot_radius": 0.2, "start": [2.0, 5.0],
+        "goal": [13.0, 5.0],
+        "obstacles": [{"center": list(center), "radius": 0.3, "known": False,
+                       "velocity": list(velocity)}]}
+    if kinematics is not None:
+        scenario["kinematics"] = kinematics
+    return Scenario.from_dict(scenario)
+
+
+def _min_gap(episode_positions: np.ndarray, center: tuple[float, float],
+             velocity: tuple[float, float], size: tuple[float, float] = (16.0, 10.0)
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """The mover's centre at each step (reflected off the walls) and the robot-mover gaps."""
+    steps = len(episode_positions)
+    times = 0.1 * np.arange(steps)
+    path = np.array(center)[None, :] + np.array(velocity)[None, :] * times[:, None]
+    for axis in range(2):  # mirror reflection between radius and size - radius
+        low, high = 0.3, size[axis] - 0.3
+        span = high - low
+        phase = np.mod(path[:, axis] - low, 2.0 * span)
+        path[:, axis] = low + np.where(phase > span, 2.0 * span - phase, phase)
+    gaps = np.hypot(*(episode_positions - path).T) - 0.5
+    return path, gaps
+
+
+def test_time_to_collision_is_the_first_contact_at_constant_velocity() -> None:
+    from agents.planners.iapf import time_to_collision
+
+    ttc = time_to_collision(np.zeros(2), np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]]),
+                            np.array([[3.0, 0.0]]), np.array([[-1.0, 0.0]]), np.array([0.5]))
+    assert ttc[0, 0] == pytest.approx(1.25)  # 2.5 m closed at 2 m/s
+    assert math.isinf(ttc[1, 0])  # going north at 1 m/s: it passes 2.1 m behind
+    assert ttc[2, 0] == pytest.approx(2.5)
+    assert math.isinf(time_to_collision(np.zeros(2), np.array([[-1.0, 0.0]]),
+                                        np.array([[3.0, 0.0]]), np.array([[0.5, 0.0]]),
+                                        np.array([0.5]))[0, 0])
+
+
+def test_a_command_that_meets_a_predicted_mover_is_replaced_and_others_pass() -> None:
+    """The predictive step: full speed east meets a crosser coming from the south in 0.5 s;
+    the replacement does not (or much later), and stays near the command (it yields
+    or passes behind rather than turning back). A command clear of it passes unchanged."""
+    from agents.planners.iapf import PredictionParams, avoid_predicted, time_to_collision
+    from agents.planners.tracking import TrackedObject
+
+    params = PredictionParams()
+    crosser = TrackedObject(np.array([1.0, -0.7]), 1.2, 0.0, [0], 10, np.array([0.0, -1.0]),
+                            np.array([0.0, 1.0]), 0.1, np.array([1.0, -1.0]))
+    command = np.array([1.0, 0.0])
+    chosen = avoid_predicted(np.zeros(2), command, [crosser], 0.2, 1.0, params)
+    assert not np.allclose(chosen, command)
+    radius = 0.2 + 0.3 + params.margin
+    before = time_to_collision(np.zeros(2), command[None, :], np.array([[1.0, -1.0]]),
+                               np.array([[0.0, 1.0]]), np.array([radius]))[0, 0]
+    after = time_to_collision(np.zeros(2), chosen[None, :], np.array([[1.0, -1.0]]),
+                              np.array([[0.0, 1.0]]), np.array([radius]))[0, 0]
+    assert before < 1.0
+    assert after > before + 0.5
+    assert chosen[0] > 0.0  # still toward the goal side: yield or pass behind, not flee
+    away = avoid_predicted(np.zeros(2), np.array([-1.0, 0.0]), [crosser], 0.2, 1.0, params)
+    np.testing.assert_array_equal(away, [-1.0, 0.0])
+
+
+def test_the_robot_yields_to_a_crosser_and_passes_behind_it() -> None:
+    """A mover at 1 m/s timed to cross the robot's straight line where the robot would be
+    (both at x = 6 at t = 4 s). IAPF arrives without touching it, and crosses the mover's
+    line after the mover has gone by (behind it)."""
+    center, velocity = (6.0, 1.0), (0.0, 1.0)
+    episode = run_episode(IAPFPolicy(), scenario=_crossing(velocity, center), max_steps=400)
+    assert episode.success, episode.outcome
+    path, gaps = _min_gap(episode.positions, center, velocity)
+    assert gaps.min() > 0.05
+    crossing = int(np.argmax(episode.positions[:, 0] >= 6.0))
+    assert path[crossing, 1] > episode.positions[crossing, 1]  # the mover had passed
+
+
+def test_a_head_on_mover_is_avoided() -> None:
+    center, velocity = (11.0, 5.0), (-1.0, 0.0)
+    episode = run_episode(IAPFPolicy(), scenario=_crossing(velocity, center), max_steps=400)
+    assert episode.success, episode.outcome
+    _, gaps = _min_gap(episode.positions, center, velocity)
+    assert gaps.min() > 0.05
+
+
+@pytest.mark.parametrize(("center", "velocity"), [((6.0, 1.0), (0.0, 1.0)),
+                                                  ((11.0, 5.0), (-0.8, 0.0))])
+def test_the_diff_robot_evades_a_crosser_and_a_head_on_mover(
+        center: tuple[float, float], velocity: tuple[float, float]) -> None:
+    """The diff robot cannot step aside: it turns, brakes or backs off within its limits."""
+    episode = run_episode(IAPFPolicy(), "IAPF-Nav-Diff-v0",
+                          scenario=_crossing(velocity, center, "diff"), max_steps=500)
+    assert episode.success, episode.outcome
+    _, gaps = _min_gap(episode.positions, center, velocity)
+    assert gaps.min() > 0.0
