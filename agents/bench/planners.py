@@ -23,7 +23,9 @@ IAPF per control step
     The IAPF policy's wall time per ``predict`` over whole episodes (map updates and replans
     included) on each suite of ``iapf_env_ids`` (``iapf_seeds`` episodes each):
     ``iapf_step_ms_median`` and ``iapf_step_ms_p99`` over all steps of all suites, and the
-    same per suite. The episodes are deterministic, so each runs ``iapf_repeats`` times and
+    same per suite (``iapf_densecrowd_step_ms_median``, ... for ``IAPF-Nav-DenseCrowd-v0``,
+    where the tracker and the predictive step have the most movers to handle). The
+    episodes are deterministic, so each runs ``iapf_repeats`` times and
     every step keeps its fastest time: on a shared machine a single run's wall time also holds
     the pauses while another process has the core (its p99 is ``iapf_step_ms_p99_single_run``;
     the thread CPU time is ``iapf_step_cpu_ms_*``).
@@ -53,10 +55,12 @@ from agents.planners.policy import Policy
 _SQRT2 = math.sqrt(2.0)
 _MOVES = ((0, 1, 1.0), (0, -1, 1.0), (1, 0, 1.0), (-1, 0, 1.0),
           (1, 1, _SQRT2), (1, -1, _SQRT2), (-1, 1, _SQRT2), (-1, -1, _SQRT2))
-# the four standard suites, and the two hard ones with a per-step target (issue 10: IAPF median
-# <= 0.3 ms, p99 <= 10 ms on Crowd and Large); per-suite keys report each
+# the four standard suites, the hard ones with a per-step target (issue 10: IAPF median
+# <= 0.3 ms, p99 <= 10 ms on Crowd and Large; issue 21: <= 0.5 ms, <= 10 ms on DenseCrowd, the
+# predictive step's worst case) and Crossing; per-suite keys report each
 DEFAULT_IAPF_ENV_IDS = ("IAPF-Nav-v0", "IAPF-Nav-Trap-v0", "IAPF-Nav-Unknown-v0",
-                        "IAPF-Nav-Dynamic-v0", "IAPF-Nav-Crowd-v0", "IAPF-Nav-Large-v0")
+                        "IAPF-Nav-Dynamic-v0", "IAPF-Nav-Crowd-v0", "IAPF-Nav-Large-v0",
+                        "IAPF-Nav-DenseCrowd-v0", "IAPF-Nav-Crossing-v0")
 
 
 def textbook_astar(free: np.ndarray, start: tuple[int, int], goal: tuple[int, int],

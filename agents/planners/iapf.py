@@ -107,6 +107,8 @@ class PredictionParams:
     """The predictive step of the local planner (:func:`avoid_predicted`).
 
     :param horizon: a collision predicted later than this is ignored [s].
+    :param drive_horizon: the same for the differential-drive robot [s], longer: it needs
+        about a second to turn away and speed up before it can leave a mover's way.
     :param ttc_weight: weight of the time-to-collision penalty ``w / ttc`` [m], against the
         deviation from the field's velocity [m/s].
     :param margin: kept between the robot's disk and a mover's predicted disk [m].
@@ -117,6 +119,7 @@ class PredictionParams:
     """
 
     horizon: float = 2.0  # [s]
+    drive_horizon: float = 3.5  # [s]
     ttc_weight: float = 0.5  # [m]
     margin: float = 0.1  # [m]
     speed_samples: int = 5
@@ -124,7 +127,7 @@ class PredictionParams:
     uncertainty: float = 0.5
 
     def __post_init__(self) -> None:
-        for name in ("horizon", "ttc_weight", "margin", "uncertainty"):
+        for name in ("horizon", "drive_horizon", "ttc_weight", "margin", "uncertainty"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
                     math.isfinite(value) and value >= 0.0):
@@ -602,16 +605,17 @@ def avoid_predicted_drive(perception: Perception, drive: DriveCommand,
     reverse: the robot cannot step aside, so it turns, brakes or backs off) that minimises
     ``|v - v_d| / v_max + |w - w_d| / w_max + w / ttc``, among the arcs that keep clear of the
     static ``obstacles`` (K, 3) (returns as radius 0, known circles) and the walls for
-    ``params.horizon / 2``. The (v, w) guard checks the result after.
+    ``horizon / 2``. The (v, w) guard checks the result after.
 
     :param samples: grid of the window, speeds x turn rates.
     """
     centers, velocities, radii, spread = mover_disks(perception.position, movers)
+    horizon = params.drive_horizon
     x, y = float(perception.position[0]), float(perception.position[1])
-    count = max(2, round(params.horizon / dt))
+    count = max(2, round(horizon / dt))
     times = dt * np.arange(1, count + 1)
     grown = robot_radius + radii + params.margin + params.uncertainty * spread * 0.5 \
-        * params.horizon
+        * horizon
 
     def first_contact(paths: np.ndarray) -> np.ndarray:
         """(C,) time of the first sample within a mover's grown disk (inf: none)."""
@@ -623,7 +627,7 @@ def avoid_predicted_drive(perception: Perception, drive: DriveCommand,
 
     asked = np.array([[drive.speed, drive.turn_rate]])
     paths, _ = arc_rollout(x, y, perception.heading, asked, times)
-    if float(first_contact(paths)[0]) >= params.horizon:
+    if float(first_contact(paths)[0]) >= horizon:
         return drive
     v_low, v_high, w_low, w_high = velocity_window(perception.speed, perception.turn_rate,
                                                    limits, dt)
@@ -633,7 +637,7 @@ def avoid_predicted_drive(perception: Perception, drive: DriveCommand,
     candidates = np.concatenate((asked, grid))
     paths, _ = arc_rollout(x, y, perception.heading, candidates, times)
     ttc = first_contact(paths)
-    penalty = np.where(ttc >= params.horizon, 0.0, params.ttc_weight / np.maximum(ttc, 1e-3))
+    penalty = np.where(ttc >= horizon, 0.0, params.ttc_weight / np.maximum(ttc, 1e-3))
     cost = (np.abs(candidates[:, 0] - drive.speed) / limits.max_forward_speed
             + np.abs(candidates[:, 1] - drive.turn_rate) / limits.max_turn_rate + penalty)
     early = paths[:, : max(1, count // 2)]
