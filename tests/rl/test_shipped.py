@@ -67,6 +67,28 @@ def test_shipped_model_reaches_its_floor(name: str) -> None:
     assert all(measured[env_id] >= floor for env_id, floor in floors.items()), measured
 
 
+# the differential-drive robot's PPO (issue 19, models/diff/, where the holonomic benchmark's
+# glob never looks): its success on these 20 seeds when shipped (100, 95, 100, 100) less 10
+DIFF_FLOORS: dict[str, float] = {"IAPF-Nav-Diff-v0": 90.0, "IAPF-Nav-Trap-Diff-v0": 85.0,
+                                 "IAPF-Nav-Unknown-Diff-v0": 90.0,
+                                 "IAPF-Nav-Dynamic-Diff-v0": 90.0}
+
+
+def test_the_diff_model_is_shipped_apart_and_reaches_its_floor() -> None:
+    path = MODELS / "diff" / "ppo.zip"
+    assert path.with_suffix(".md").is_file()
+    assert path not in shipped_models(MODELS)  # the holonomic tier never pairs it
+    model, meta = load_ppo(path), read_policy_meta(path)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        measured = {env_id: 100.0 * rates(evaluate_model(model, env_id, SEEDS, meta=meta))[
+            "success_rate"] for env_id in DIFF_FLOORS}
+    finally:
+        torch.set_num_threads(threads)
+    assert all(measured[env_id] >= floor for env_id, floor in DIFF_FLOORS.items()), measured
+
+
 @pytest.mark.parametrize("path", shipped_models(MODELS), ids=lambda path: path.name)
 def test_every_shipped_model_acts_through_its_harness_spec(path: Path) -> None:
     policy = make_policy(model_spec(path))
