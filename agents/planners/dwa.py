@@ -71,6 +71,31 @@ of 200 episodes (none without it) time out where the global path squeezes betwee
 an unknown obstacle with about 0.05 m to spare on each side, which the grown unknown obstacle
 closes; the stall replan finds the same path.
 
+Prediction (issue 21; ``predict_movers``, on by default). A fixed worst case cannot tell a
+bystander from a crosser at 1.5 m/s: on the crowd suites the robot was hit in three episodes
+of four. With prediction the returns are split by the shared tracker
+(:class:`agents.planners.tracking.ObjectTracker`, the one IAPF uses, fed the same scans):
+
+- returns of an object tracked over three scans or more that is not static move on at the
+  track's filtered velocity along the rollout (:func:`predicted_clearance_profile`), less the
+  part of it that takes them away from the robot (``receding_share``: a walker ahead may slow
+  down, and the filter lags), grown by ``speed_uncertainty`` velocity standard deviations per
+  second (at least ``uncertainty_floor``) and kept ``mover_margin`` farther;
+- returns the tracker takes for static (tracked that long, mostly on cells the mapper has
+  confirmed, range rate under ``mover_speed``) are points grown by ``settled_speed`` (a crowd's
+  walker may stand, then walk on), as the known map's returns are points;
+- returns not yet tracked that long grow by ``obstacle_speed`` as before.
+
+A mover does not wait for the robot to stop, so ``V_a`` becomes: the robot can stop before
+what stands still, and no predicted mover reaches it within ``mover_time`` (1 s). When nothing
+is admissible the candidate whose smallest gap over the next ``mover_time`` is largest is
+taken, among those that can stop before what stands still if any can. Chosen on DenseCrowd
+seeds 0-19 (development seeds): ``mover_time`` 1.5 s (the horizon) made most of the window
+inadmissible and the fallback ran the robot into static obstacles (9 of 20 arrived against
+16); a margin of 0.1 m (13 of 20) and a required clear time growing with the candidate's
+speed (12 of 20) did worse; a static classification without ``settled_speed`` let slowed
+walkers into the robot (8 of 20).
+
 Defaults, and why (units in brackets): ``alpha = 1``, ``beta = 0.3``, ``gamma = 0.3`` weigh
 heading first, so that the robot follows the global path: turning 18 degrees off it costs as
 much (0.1) as a third of the full clearance bonus; ``clearance_cap = 1 m`` (an obstacle

@@ -51,16 +51,25 @@ paper's flow chart) plus the local potential field below (step 3):
      env's robot takes each command at once, and a repulsion that vanishes as soon as the
      robot turns away would chatter).
 
-   The force is read as a velocity [m/s], capped at max speed, and then passed through a
-   *safety filter*: for every known circle, wall and unexplained return within
-   ``safety_range``, with ``n`` the unit vector toward it, ``rho`` the clearance and ``u`` its
-   estimated velocity along ``n``, the command must satisfy ``v . n <= u + (rho -
-   safety_clearance) / safety_time`` (the clearance then decays at most exponentially, with
-   time constant ``safety_time``, toward ``safety_clearance``, a discrete control barrier
-   function). The filtered command is the velocity nearest to the field's that meets every
-   constraint (a small quadratic programme, solved exactly). Only an approach counts in ``u``
-   (a receding object does not let the robot close in faster). This is what keeps a robot
-   fleeing a mover off the known obstacles behind it.
+   The force is read as a velocity [m/s], capped at max speed. The *predictive step*
+   (:func:`avoid_predicted`, issue 21) then looks ahead along it: the movers tracked by
+   :class:`agents.planners.tracking.ObjectTracker` (a constant-velocity Kalman filter of each
+   object's centre over scans; those fresh, tracked over three scans and moving, see
+   :func:`predicted_movers`) move on at their filtered velocities, and if the command would
+   bring the robot within ``margin`` (plus the estimate's uncertainty) of one within
+   ``horizon``, it is replaced by the candidate velocity minimising ``|v - command| + w / ttc``
+   that meets the safety filter's half-planes (below): slowing down or waiting lets a crosser
+   by, a turn passes behind it. On the diff robot the step is taken in ``(v, w)`` over the
+   dynamic window's arcs instead (:func:`avoid_predicted_drive`), after the controller. The
+   command is then passed through a *safety filter*: for every known circle, wall and
+   unexplained return within ``safety_range``, with ``n`` the unit vector toward it, ``rho``
+   the clearance and ``u`` its estimated velocity along ``n``, the command must satisfy ``v . n
+   <= u + (rho - safety_clearance) / safety_time`` (the clearance then decays at most
+   exponentially, with time constant ``safety_time``, toward ``safety_clearance``, a discrete
+   control barrier function). The filtered command is the velocity nearest to the field's that
+   meets every constraint (a small quadratic programme, solved exactly). Only an approach
+   counts in ``u`` (a receding object does not let the robot close in faster). This is what
+   keeps a robot fleeing a mover off the known obstacles behind it.
 4. *Real-time update.* Replanning when a sensed obstacle blocks the path, on a stall, a
    review of the route with hysteresis while the map changes, and retries when there is no
    path (the global layer).
@@ -116,6 +125,9 @@ class PredictionParams:
     :param direction_samples: candidate directions.
     :param uncertainty: the margin grows by this many velocity standard deviations of the
         track times half the horizon.
+    :param settled_speed: differential drive only: how fast [m/s] a tracked object taken for
+        static may start to move (it is grown by this along the arcs): the diff robot cannot
+        leave a slow mover's way once it is next to it.
     """
 
     horizon: float = 2.0  # [s]
@@ -125,9 +137,11 @@ class PredictionParams:
     speed_samples: int = 5
     direction_samples: int = 24
     uncertainty: float = 0.5
+    settled_speed: float = 0.3  # [m/s]
 
     def __post_init__(self) -> None:
-        for name in ("horizon", "drive_horizon", "ttc_weight", "margin", "uncertainty"):
+        for name in ("horizon", "drive_horizon", "ttc_weight", "margin", "uncertainty",
+                     "settled_speed"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
                     math.isfinite(value) and value >= 0.0):
@@ -598,7 +612,8 @@ def avoid_predicted_drive(perception: Perception, drive: DriveCommand,
                           movers: list[TrackedObject], obstacles: np.ndarray,
                           world_size: np.ndarray, robot_radius: float, limits: DriveLimits,
                           dt: float, params: PredictionParams,
-                          samples: tuple[int, int] = (7, 9)) -> DriveCommand:
+                          samples: tuple[int, int] = (7, 9),
+                          settled: list[TrackedObject] | None = None) -> DriveCommand:
     """The differential-drive form of :func:`avoid_predicted`: ``drive``, or, when its arc
     (the command held, :func:`agents.planners.unicycle.arc_rollout`) meets a mover's
     predicted disk within the horizon, the ``(v, w)`` of the dynamic window (forward and
@@ -608,8 +623,17 @@ def avoid_predicted_drive(perception: Perception, drive: DriveCommand,
     ``horizon / 2``. The (v, w) guard checks the result after.
 
     :param samples: grid of the window, speeds x turn rates.
+    :param settled: tracked objects not among the movers (slow, their returns on confirmed
+        cells: a static unknown obstacle, or a mover at a walking pace): standing, their
+        disks grown by ``params.settled_speed`` per second.
     """
-    centers, velocities, radii, spread = mover_disks(perception.position, movers)
+    tracked = movers + (settled or [])
+    centers, velocities, radii, spread = mover_disks(perception.position, tracked)
+    rate = np.zeros(len(tracked))
+    if settled:
+        velocities[len(movers):] = 0.0
+        spread[len(movers):] = 0.0
+        rate[len(movers):] = params.settled_speed
     horizon = params.drive_horizon
     x, y = float(perception.position[0]), float(perception.position[1])
     count = max(2, round(horizon / dt))
@@ -622,7 +646,8 @@ def avoid_predicted_drive(perception: Perception, drive: DriveCommand,
         future = centers[None, :, :] + times[:, None, None] * velocities[None, :, :]  # H,M,2
         dx = paths[:, :, None, 0] - future[None, :, :, 0]
         dy = paths[:, :, None, 1] - future[None, :, :, 1]
-        inside = (dx * dx + dy * dy < (grown * grown)[None, None, :]).any(axis=2)
+        limit = grown[None, :] + rate[None, :] * times[:, None]  # (H, M)
+        inside = (dx * dx + dy * dy < (limit * limit)[None, :, :]).any(axis=2)
         return np.where(inside.any(axis=1), times[np.argmax(inside, axis=1)], math.inf)
 
     asked = np.array([[drive.speed, drive.turn_rate]])
@@ -754,12 +779,20 @@ class IAPFPolicy(LayeredPolicy):
                                  p.safety_time, p.safety_range)
         drive = self.drive_of(command, perception)
         if p.prediction is not None and episode.drive_limits is not None:
-            movers = self.predicted_movers(objects, step.points)
-            if movers:
+            # slow movers too (the dynamic suite's walk at 0.2-0.5 m/s, their returns on
+            # confirmed cells): the diff robot needs the early warning most
+            predicted = self.predicted_movers(objects, step.points)
+            movers = predicted + [obj for obj in objects
+                                  if self.is_mover(obj) and all(obj is not other
+                                                                for other in predicted)]
+            settled = [obj for obj in objects
+                       if obj.age >= 2 and obj.distance < 3.0
+                       and all(obj is not other for other in movers)]
+            if movers or settled:
                 drive = avoid_predicted_drive(
                     perception, drive, movers, self._static_circles(perception, step, movers),
                     episode.world_size, episode.robot_radius, episode.drive_limits,
-                    episode.dt, p.prediction)
+                    episode.dt, p.prediction, settled=settled)
         grid = self.grid
         return guard_drive(episode, perception, drive, step.points, self._may_move(step),
                            self.params.safety_clearance, self.params.guard_obstacle_speed,
