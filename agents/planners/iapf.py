@@ -518,11 +518,13 @@ def time_to_collision(position: np.ndarray, velocities: np.ndarray, centers: np.
     (M, 2), all at constant velocity: (C, M); 0 when within already, ``inf`` when never.
 
     With ``d = c - p`` and ``w = v - u``, the first root of ``|d - w t| = R``."""
-    offsets = centers - position[None, :]  # (M, 2)
-    relative = velocities[:, None, :] - mover_velocities[None, :, :]  # (C, M, 2)
-    a = np.einsum("cmk,cmk->cm", relative, relative)
-    b = np.einsum("cmk,mk->cm", relative, offsets)
-    c = np.einsum("ij,ij->i", offsets, offsets) - radii * radii  # (M,)
+    ox = centers[:, 0] - position[0]  # (M,)
+    oy = centers[:, 1] - position[1]
+    rx = velocities[:, 0:1] - mover_velocities[None, :, 0]  # (C, M)
+    ry = velocities[:, 1:2] - mover_velocities[None, :, 1]
+    a = rx * rx + ry * ry
+    b = rx * ox[None, :] + ry * oy[None, :]
+    c = ox * ox + oy * oy - radii * radii  # (M,)
     discriminant = b * b - a * c[None, :]
     with np.errstate(invalid="ignore", divide="ignore"):
         root = (b - np.sqrt(np.maximum(discriminant, 0.0))) / a
@@ -548,13 +550,17 @@ def mover_disks(position: np.ndarray, movers: list[TrackedObject]
     """Each mover's centre (M, 2) [m], velocity (M, 2) [m/s], radius (M,) [m] (the distance
     from its nearest return to the tracked centre, between 0.1 m and 0.5 m) and velocity
     standard deviation (M,) [m/s]."""
-    centers = np.array([obj.nearest if obj.center is None else obj.center
-                        for obj in movers]).reshape(-1, 2)
-    nearest = np.array([obj.nearest for obj in movers]).reshape(-1, 2)
-    radii = np.clip(np.hypot(*(centers - nearest).T), 0.1, 0.5)
-    velocities = np.array([obj.velocity for obj in movers]).reshape(-1, 2)
-    spread = np.array([obj.velocity_std for obj in movers])
-    return centers, velocities, radii, spread
+    rows = []
+    for obj in movers:
+        center = obj.nearest if obj.center is None else obj.center
+        velocity = obj.velocity
+        rows.append((float(center[0]), float(center[1]), float(velocity[0]),
+                     float(velocity[1]), float(obj.nearest[0]), float(obj.nearest[1]),
+                     obj.velocity_std))
+    table = np.array(rows, dtype=np.float64).reshape(-1, 7)
+    centers = table[:, 0:2]
+    radii = np.clip(np.hypot(table[:, 0] - table[:, 4], table[:, 1] - table[:, 5]), 0.1, 0.5)
+    return centers, table[:, 2:4], radii, table[:, 6]
 
 
 def avoid_predicted(position: np.ndarray, command: np.ndarray, movers: list[TrackedObject],

@@ -311,11 +311,14 @@ class ObjectTracker:
         for track in tracks:
             track.predict(dt, self.acceleration_var)
         pairs = []
+        gates = [(track.x, track.y, self.gate + 3.0 * math.sqrt(track.p_pp)) for track in tracks]
         for i, (mx, my, _) in enumerate(measurements):
-            for j, track in enumerate(tracks):
-                distance = math.hypot(mx - track.x, my - track.y)
-                if distance <= self.gate + 3.0 * math.sqrt(track.p_pp):
-                    pairs.append((distance, i, j))
+            for j, (tx, ty, gate) in enumerate(gates):
+                dx, dy = mx - tx, my - ty
+                if abs(dx) <= gate and abs(dy) <= gate:
+                    distance = math.hypot(dx, dy)
+                    if distance <= gate:
+                        pairs.append((distance, i, j))
         pairs.sort()
         matched: dict[int, int] = {}
         used: set[int] = set()
