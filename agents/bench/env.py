@@ -216,7 +216,11 @@ def bench_noise(env_id: str = "IAPF-Nav-v0", num_envs: int = 64, steps: int = 20
     """Env-steps/s of the native vector env without noise, with ``sensor_noise=preset`` and
     with both noises at ``preset`` (issue 20), in one run: alternating rounds of about
     ``steps`` env-steps each after an untimed warm-up, the same actions, medians, and
-    ``<setting>_over_none`` (the target: >= 1 / 1.1).
+    ``<setting>_over_none`` (the target: >= 1 / 1.1). Two controls, since whole-step ratios
+    on a shared machine scatter by more than the target: ``none_again_over_none``, a second
+    noise-free env timed the same way (its distance from 1 is the measurement's own scatter),
+    and ``sensor_call_us``, the median time of the noise pass itself on one step's
+    ``(num_envs, n_beams)`` scan, with ``sensor_call_share`` its share of a noise-free step.
 
     :param env_kwargs: further kwargs for every env (``kinematics="diff"``, ...).
     """
@@ -227,8 +231,8 @@ def bench_noise(env_id: str = "IAPF-Nav-v0", num_envs: int = 64, steps: int = 20
     rng = np.random.default_rng(seed)
     count = max(math.ceil(steps / num_envs), MIN_VECTOR_STEPS)
     actions = rng.uniform(-1.0, 1.0, size=(count, num_envs, 2)).astype(np.float32)
-    settings = {"none": {}, **{name: {key: preset for key in kwargs}
-                               for name, kwargs in NOISE_SETTINGS.items()}}
+    settings = {"none": {}, "none_again": {}, **{name: {key: preset for key in kwargs}
+                                                 for name, kwargs in NOISE_SETTINGS.items()}}
     runners: dict[str, Callable[[int], float]] = {}
     closers: list[Any] = []
     for name, kwargs in settings.items():
@@ -249,9 +253,34 @@ def bench_noise(env_id: str = "IAPF-Nav-v0", num_envs: int = 64, steps: int = 20
                               "repeats": repeats, "preset": preset, "env_kwargs": base}
     for name, value in medians.items():
         result[f"{name}_steps_per_s"] = value
-    for name in NOISE_SETTINGS:
+    for name in ("none_again", *NOISE_SETTINGS):
         result[f"{name}_over_none"] = medians[name] / medians["none"]
+    call_s = _noise_call_seconds(preset, num_envs, seed)
+    result["sensor_call_us"] = call_s * 1e6
+    result["sensor_call_share"] = call_s * medians["none"] / num_envs
     return result
+
+
+def _noise_call_seconds(preset: str, num_envs: int, seed: int, calls: int = 2_000) -> float:
+    """Median seconds of one :func:`iapf_gym.noise.apply_sensor_noise` pass over a
+    ``(num_envs, 32)`` scan with ``preset`` (a quarter of the beams without a return)."""
+    from iapf_gym.noise import SENSOR_PRESETS, apply_sensor_noise
+
+    rng = np.random.default_rng(seed)
+    ranges = rng.uniform(0.3, 5.0, size=(num_envs, 32))
+    ranges[:, ::4] = 5.0
+    keys = rng.integers(0, 2**63, size=num_envs, dtype=np.uint64)
+    steps = np.zeros(num_envs, dtype=np.int64)
+    out = np.empty_like(ranges)
+    noise = SENSOR_PRESETS[preset]
+    apply_sensor_noise(ranges, noise, keys, steps, 5.0, out=out)  # compile or load first
+    times = []
+    for _ in range(5):
+        began = time.perf_counter()
+        for _ in range(calls // 5):
+            apply_sensor_noise(ranges, noise, keys, steps, 5.0, out=out)
+        times.append((time.perf_counter() - began) / (calls // 5))
+    return statistics.median(times)
 
 
 if __name__ == "__main__":  # python -m agents.bench.env --kinematics [--num-envs 64]

@@ -35,3 +35,17 @@ def test_cli_bench_env_vector_prints_json(capsys: pytest.CaptureFixture[str]) ->
                  "--repeats", "1", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["num_envs"] == [2] and result["native_2_steps_per_s"] > 0
+
+
+def test_noise_bench_reports_ratios_and_its_controls() -> None:
+    from agents.bench.env import bench_noise
+
+    result = bench_noise(num_envs=4, steps=200, repeats=1)
+    for name in ("none_again", "sensor", "sensor_actuation"):
+        assert result[f"{name}_over_none"] == (result[f"{name}_steps_per_s"]
+                                               / result["none_steps_per_s"])
+    assert 0.0 < result["sensor_call_us"] < 1e5
+    assert result["sensor_call_share"] == pytest.approx(
+        result["sensor_call_us"] * 1e-6 * result["none_steps_per_s"] / 4)
+    with pytest.raises(ValueError, match="positive"):
+        bench_noise(num_envs=0)
