@@ -125,9 +125,6 @@ class PredictionParams:
     :param direction_samples: candidate directions.
     :param uncertainty: the margin grows by this many velocity standard deviations of the
         track times half the horizon.
-    :param settled_speed: differential drive only: how fast [m/s] a tracked object taken for
-        static may start to move (it is grown by this along the arcs): the diff robot cannot
-        leave a slow mover's way once it is next to it.
     """
 
     horizon: float = 2.0  # [s]
@@ -137,11 +134,9 @@ class PredictionParams:
     speed_samples: int = 5
     direction_samples: int = 24
     uncertainty: float = 0.5
-    settled_speed: float = 0.3  # [m/s]
 
     def __post_init__(self) -> None:
-        for name in ("horizon", "drive_horizon", "ttc_weight", "margin", "uncertainty",
-                     "settled_speed"):
+        for name in ("horizon", "drive_horizon", "ttc_weight", "margin", "uncertainty"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
                     math.isfinite(value) and value >= 0.0):
@@ -618,8 +613,7 @@ def avoid_predicted_drive(perception: Perception, drive: DriveCommand,
                           movers: list[TrackedObject], obstacles: np.ndarray,
                           world_size: np.ndarray, robot_radius: float, limits: DriveLimits,
                           dt: float, params: PredictionParams,
-                          samples: tuple[int, int] = (7, 9),
-                          settled: list[TrackedObject] | None = None) -> DriveCommand:
+                          samples: tuple[int, int] = (7, 9)) -> DriveCommand:
     """The differential-drive form of :func:`avoid_predicted`: ``drive``, or, when its arc
     (the command held, :func:`agents.planners.unicycle.arc_rollout`) meets a mover's
     predicted disk within the horizon, the ``(v, w)`` of the dynamic window (forward and
@@ -629,17 +623,8 @@ def avoid_predicted_drive(perception: Perception, drive: DriveCommand,
     ``horizon / 2``. The (v, w) guard checks the result after.
 
     :param samples: grid of the window, speeds x turn rates.
-    :param settled: tracked objects not among the movers (slow, their returns on confirmed
-        cells: a static unknown obstacle, or a mover at a walking pace): standing, their
-        disks grown by ``params.settled_speed`` per second.
     """
-    tracked = movers + (settled or [])
-    centers, velocities, radii, spread = mover_disks(perception.position, tracked)
-    rate = np.zeros(len(tracked))
-    if settled:
-        velocities[len(movers):] = 0.0
-        spread[len(movers):] = 0.0
-        rate[len(movers):] = params.settled_speed
+    centers, velocities, radii, spread = mover_disks(perception.position, movers)
     horizon = params.drive_horizon
     x, y = float(perception.position[0]), float(perception.position[1])
     count = max(2, round(horizon / dt))
@@ -652,8 +637,7 @@ def avoid_predicted_drive(perception: Perception, drive: DriveCommand,
         future = centers[None, :, :] + times[:, None, None] * velocities[None, :, :]  # H,M,2
         dx = paths[:, :, None, 0] - future[None, :, :, 0]
         dy = paths[:, :, None, 1] - future[None, :, :, 1]
-        limit = grown[None, :] + rate[None, :] * times[:, None]  # (H, M)
-        inside = (dx * dx + dy * dy < (limit * limit)[None, :, :]).any(axis=2)
+        inside = (dx * dx + dy * dy < (grown * grown)[None, None, :]).any(axis=2)
         return np.where(inside.any(axis=1), times[np.argmax(inside, axis=1)], math.inf)
 
     asked = np.array([[drive.speed, drive.turn_rate]])
@@ -791,14 +775,11 @@ class IAPFPolicy(LayeredPolicy):
             movers = predicted + [obj for obj in objects
                                   if self.is_mover(obj) and all(obj is not other
                                                                 for other in predicted)]
-            settled = [obj for obj in objects
-                       if obj.age >= 2 and obj.distance < 3.0
-                       and all(obj is not other for other in movers)]
-            if movers or settled:
+            if movers:
                 drive = avoid_predicted_drive(
                     perception, drive, movers, self._static_circles(perception, step, movers),
                     episode.world_size, episode.robot_radius, episode.drive_limits,
-                    episode.dt, p.prediction, settled=settled)
+                    episode.dt, p.prediction)
         grid = self.grid
         return guard_drive(episode, perception, drive, step.points, self._may_move(step),
                            self.params.safety_clearance, self.params.guard_obstacle_speed,
