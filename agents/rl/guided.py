@@ -55,7 +55,7 @@ import numpy as np
 
 from agents.planners.global_layer import GlobalLayer, GlobalLayerParams, GlobalStep
 from agents.planners.policy import EpisodeInfo, Perception, PlanRecord, decode_observation
-from agents.planners.safety import SafetyShield, ShieldParams
+from agents.planners.safety import PredictionParams, SafetyShield, ShieldParams
 
 __all__ = [
     "GUIDE_CLIP",
@@ -161,6 +161,28 @@ class GuideMeta:
     shield: ShieldParams | None = None
 
 
+def _read_shield(shield: Any, where: str) -> ShieldParams:
+    """A record's ``shield`` object as :class:`ShieldParams`. A record without ``prediction``
+    was written before the shield predicted movers (issue 21) and keeps the reactive shield
+    its model was trained with (``prediction=None``), so a shipped model acts as it did."""
+    from agents.rl.memory import short_repr
+
+    required = {"clearance", "time", "range"}
+    if not isinstance(shield, dict) or not required <= set(shield) <= required | {"prediction"}:
+        raise ValueError(f"{where}: expected 'shield' null or an object with clearance, "
+                         f"time, range and optionally prediction, got {short_repr(shield)}")
+    prediction = shield.get("prediction")
+    try:
+        if prediction is not None:
+            if not isinstance(prediction, dict):
+                raise ValueError(f"shield prediction: expected null or an object, got "
+                                 f"{short_repr(prediction)}")
+            prediction = PredictionParams(**prediction)
+        return ShieldParams(**{**shield, "prediction": prediction})
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{where}: {' '.join(str(error).split())}") from None
+
+
 def write_guide_meta(path: str | Path, params: GlobalLayerParams, residual: bool = False,
                      shield: ShieldParams | None = None) -> None:
     """Append :data:`GUIDE_MEMBER` (layout version, the layer's parameters, whether the
@@ -224,13 +246,7 @@ def read_guide(path: str | Path) -> GuideMeta:
                          f"{short_repr(residual)}")
     shield = meta.get("shield")
     if shield is not None:
-        if not isinstance(shield, dict) or set(shield) != {"clearance", "time", "range"}:
-            raise ValueError(f"{where}: expected 'shield' null or an object with clearance, "
-                             f"time and range, got {short_repr(shield)}")
-        try:
-            shield = ShieldParams(**shield)
-        except ValueError as error:
-            raise ValueError(f"{where}: {error}") from None
+        shield = _read_shield(shield, where)
     if "global_layer_params" not in meta:
         raise ValueError(f"{where}: expected 'global_layer_params' (the global layer's "
                          f"parameters), got none")

@@ -438,8 +438,15 @@ def test_the_shield_record_round_trips_and_defaults_to_none(tmp_path: Path) -> N
     write_guide_meta(path, LAYER, residual=True, shield=SHIELD)
     assert read_guide(path) == GuideMeta(LAYER, residual=True, shield=SHIELD)
     with zipfile.ZipFile(path) as archive:
-        assert json.loads(archive.read(GUIDE_MEMBER))["shield"] == {
-            "clearance": 0.05, "time": 0.3, "range": 1.2}
+        record = json.loads(archive.read(GUIDE_MEMBER))["shield"]
+    assert {key: record[key] for key in ("clearance", "time", "range")} == {
+        "clearance": 0.05, "time": 0.3, "range": 1.2}
+    assert record["prediction"] == dataclasses.asdict(SHIELD.prediction)
+    # a record of before the predictive shield (the shipped ppo_guided.zip's) keeps the
+    # reactive shield its model was trained with
+    reactive = _guide_zip(tmp_path / "reactive.zip",
+                          shield={"clearance": 0.05, "time": 0.3, "range": 1.2})
+    assert read_guide(reactive).shield == ShieldParams(0.05, 0.3, 1.2, prediction=None)
     assert read_guide(_guide_zip(tmp_path / "old.zip")).shield is None  # predates the shield
     assert read_guide(_guide_zip(tmp_path / "null.zip", shield=None)).shield is None
     bare = tmp_path / "bare.zip"
