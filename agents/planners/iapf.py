@@ -558,6 +558,36 @@ def mover_disks(position: np.ndarray, movers: list[TrackedObject]
     return centers, table[:, 2:4], radii, table[:, 6]
 
 
+def _meets_any(position: np.ndarray, command: np.ndarray, movers: list[TrackedObject],
+               robot_radius: float, params: PredictionParams) -> bool:
+    """Whether ``command`` meets any mover's predicted disk within the horizon (the test of
+    :func:`avoid_predicted`, one mover at a time; its disks as :func:`mover_disks` makes
+    them)."""
+    px, py = float(position[0]), float(position[1])
+    vx, vy = float(command[0]), float(command[1])
+    for obj in movers:
+        center = obj.nearest if obj.center is None else obj.center
+        cx, cy = float(center[0]), float(center[1])
+        body = min(max(math.hypot(cx - float(obj.nearest[0]), cy - float(obj.nearest[1])),
+                       0.1), 0.5)
+        radius = (robot_radius + body + params.margin
+                  + params.uncertainty * obj.velocity_std * params.horizon * 0.5)
+        velocity = obj.velocity
+        rx, ry = vx - float(velocity[0]), vy - float(velocity[1])
+        ox, oy = cx - px, cy - py
+        c = ox * ox + oy * oy - radius * radius
+        if c <= 0.0:
+            return True
+        a = rx * rx + ry * ry
+        b = rx * ox + ry * oy
+        if b <= 0.0 or a <= 1e-12:
+            continue
+        discriminant = b * b - a * c
+        if discriminant >= 0.0 and (b - math.sqrt(discriminant)) / a < params.horizon:
+            return True
+    return False
+
+
 def avoid_predicted(position: np.ndarray, command: np.ndarray, movers: list[TrackedObject],
                     robot_radius: float, max_speed: float, params: PredictionParams,
                     normals: list[tuple[float, float]] | None = None,
@@ -573,8 +603,10 @@ def avoid_predicted(position: np.ndarray, command: np.ndarray, movers: list[Trac
     and its slower copies (*yield*); those that break a half-plane ``v . n_i <= b_i`` of the
     safety filter (walls, known circles, sensed returns) are left out while any meets them.
     The result passes the filter after."""
-    centers, velocities, radii, spread = mover_disks(position, movers)
     command = np.asarray(command, dtype=np.float64)
+    if not _meets_any(position, command, movers, robot_radius, params):
+        return command  # the common case, in plain floats (per-step cost)
+    centers, velocities, radii, spread = mover_disks(position, movers)
     distance = np.hypot(*(centers - position[None, :]).T)
     # only the movers that could be met within the horizon at all
     closing = max_speed + np.hypot(velocities[:, 0], velocities[:, 1])
