@@ -478,7 +478,11 @@ def dwa_choose(position: np.ndarray, velocity: np.ndarray, target: np.ndarray,
         # robot can stop before what stands still, and no predicted mover reaches it within
         # ``mover_time`` (or the candidate stays free longest of all)
         mover_free = free_time(moving_profile, times, threshold)
-        static_profile = profile
+        # what a tracked return's velocity predicts may be wrong (a wall's returns slide along
+        # it as the robot moves, and read as a mover): the robot must also be able to stop
+        # before where each of them is now
+        static_profile = np.minimum(profile, clearance_profile(
+            candidates, times, moving_offsets, robot_radius, 0.0))
         profile = np.minimum(profile, moving_profile)
     free = free_time(profile, times, threshold)
     distance = np.where(np.isinf(free), math.inf, speeds * np.where(np.isinf(free), 0.0, free))

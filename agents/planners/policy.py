@@ -343,7 +343,8 @@ class ScriptedPolicy:
         sensor = self.episode.sensor
         count = len(self.episode.lidar_angles)
         self.scan_filter = (ScanFilter(sensor, self.episode.lidar_max_range,
-                                       2.0 * math.pi / max(count, 1))
+                                       2.0 * math.pi / max(count, 1),
+                                       robot_radius=self.episode.robot_radius)
                             if sensor is not None else None)
         self.step_count = 0
         self.status = "running"

@@ -30,6 +30,14 @@ What the filter does, beam by beam, each scan
 3. *Margin.* Every kept return is pulled in by ``margin_sigmas`` ``range_std``: a return that
    reads long by that much still leaves the planners' margins.
 
+Before all three, a return is *impossible* when it lies inside the robot's own disk by more
+than the noise explains (a range under ``robot_radius - noise_sigmas range_std``): while the
+episode runs no surface is there, since touching one ends it. Such a return is never
+confirmed, however close the real surface beside it (a spurious return next to a near wall
+lands within the confirmation distance of the wall's own returns; measured: one on Trap made
+IAPF's safety filter swerve from a ghost 0.04 m away into a known obstacle); the beam holds
+its last return instead, as for a dropout.
+
 Beside the filter, the band round the known map within which a return is explained by it
 (:class:`agents.planners.mapping.LidarMapper`, APF's unexplained returns) widens by
 ``EXPLAINED_SIGMAS`` ``range_std`` (the margin's share): a wall pulled in by the margin is
@@ -161,10 +169,12 @@ class ScanFilter:
     :param max_range: the lidar's maximum range [m] (a range at it is no return).
     :param beam_spacing: angle between two neighbouring beams [rad].
     :param params: the filter's parameters.
+    :param robot_radius: [m] the robot's radius: a return inside its disk by more than the
+        noise explains is impossible (module docstring); 0 checks nothing.
     """
 
     def __init__(self, model: SensorModel, max_range: float, beam_spacing: float,
-                 params: ScanFilterParams | None = None) -> None:
+                 params: ScanFilterParams | None = None, robot_radius: float = 0.0) -> None:
         if not (math.isfinite(max_range) and max_range > 0.0):
             raise ValueError(f"max_range: expected a positive distance [m], got {max_range!r}")
         if not (math.isfinite(beam_spacing) and beam_spacing > 0.0):
@@ -177,6 +187,10 @@ class ScanFilter:
         p = self.params
         self.distance = p.confirm_distance + p.noise_sigmas * model.range_std
         self.margin = p.margin_sigmas * model.range_std
+        if not (math.isfinite(robot_radius) and robot_radius >= 0.0):
+            raise ValueError(f"robot_radius: expected a distance >= 0 [m], got {robot_radius!r}")
+        #: returns shorter than this are impossible while the episode runs
+        self.min_range = max(0.0, robot_radius - p.noise_sigmas * model.range_std)
         if model.dropout > 0.0:
             steps = math.ceil(math.log(p.hold_miss) / math.log(model.dropout))
         else:
@@ -222,7 +236,7 @@ class ScanFilter:
             for previous in (self._raw, self._kept):
                 for shift in (0, 1, -1):
                     confirmed |= _near(raw, np.roll(previous, shift, axis=0), reach)
-        confirmed &= hit
+        confirmed &= hit & (ranges >= self.min_range)
         out = np.full(count, self.max_range)
         out[confirmed] = np.maximum(ranges[confirmed] - self.margin, 0.0)
         kept = np.where(confirmed[:, None], points, np.nan)

@@ -377,3 +377,18 @@ CROSSER: dict[str, object] = {
     "goal": [13.0, 5.0],
     "obstacles": [{"center": [6.0, 1.2], "radius": 0.3, "known": False,
                    "velocity": [0.0, 1.0]}]}
+
+
+def test_a_tracked_return_said_to_move_off_still_blocks_where_it_is_now() -> None:
+    """A wall's returns slide along it as the robot passes and may read as a mover crossing
+    out of the way; the robot must still be able to stop before where that return is now
+    (the predicted rollout alone let DWA drive into maze walls)."""
+    from agents.planners.dwa import dwa_choose
+
+    position, velocity = np.array([5.0, 5.0]), np.array([1.0, 0.0])
+    ahead = np.array([[5.55, 5.0]])  # 0.35 m from the robot's surface, straight ahead
+    choice = dwa_choose(position, velocity, np.array([10.0, 5.0]), np.empty((0, 2)), ahead,
+                        0.2, 1.0, 0.1, DWAParams(), moving_velocities=np.array([[0.0, 3.0]]),
+                        moving_growth=np.zeros(1))
+    forward = (choice.candidates[:, 0] > 0.9) & (np.abs(choice.candidates[:, 1]) < 0.05)
+    assert forward.any() and not choice.admissible[forward].any()

@@ -121,3 +121,28 @@ def test_same_scans_same_output() -> None:
         again = np.stack([scan_filter.filter(ORIGIN, s, DIRECTIONS) for s in scans])
         np.testing.assert_array_equal(again, runs[-1])
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_a_return_inside_the_robot_is_impossible_even_beside_a_near_surface() -> None:
+    """A spurious range shorter than the robot's radius next to a surface 0.25 m away lands
+    within the confirmation distance of the surface's own returns; it must still not count
+    (found on a Trap episode: the safety filter swerved from such a ghost into an obstacle)."""
+    model = SensorModel(range_std=0.03, dropout=0.01, spurious=0.003)
+    near = _open_scan()
+    near[6:11] = 0.25  # a surface 5 cm from the robot's edge
+    ghost = near.copy()
+    ghost[8] = 0.04  # inside the robot's disk
+    with_radius = ScanFilter(model, MAX_RANGE, SPACING, robot_radius=0.2)
+    without = ScanFilter(model, MAX_RANGE, SPACING)
+    for scan_filter in (with_radius, without):
+        scan_filter.filter(ORIGIN, near, DIRECTIONS)
+    held = with_radius.filter(ORIGIN, ghost, DIRECTIONS)
+    assert held[8] == pytest.approx(0.25 - with_radius.margin)  # the last return, held
+    assert with_radius.rejected[8] and with_radius.held[8]
+    assert without.filter(ORIGIN, ghost, DIRECTIONS)[8] < 0.1  # what it did before
+    # a real return just inside the margin of noise still counts
+    close = near.copy()
+    close[8] = 0.2 - 2.0 * model.range_std
+    assert with_radius.filter(ORIGIN, close, DIRECTIONS)[8] < 0.2
+    with pytest.raises(ValueError, match="robot_radius"):
+        ScanFilter(model, MAX_RANGE, SPACING, robot_radius=-1.0)
