@@ -128,6 +128,10 @@ def _bench(args: argparse.Namespace) -> int:
         from agents.bench.env import bench_env
 
         result = bench_env(steps=args.steps, repeats=args.repeats or 5, n_beams=args.n_beams)
+    elif args.target == "planners" and args.diff:
+        from agents.bench.planners import bench_diff_steps
+
+        result = bench_diff_steps()
     elif args.target == "planners":
         from agents.bench.planners import run_planner_bench
 
@@ -158,6 +162,9 @@ def add_bench(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[t
                         help="the vector envs: native, sync and CartPole's at each N (env)")
     parser.add_argument("--num-envs", type=_COUNT, nargs="+", default=None, metavar="N",
                         help="vector sizes (env --vector: 1 16 64 256; env --noise: 64)")
+    parser.add_argument("--diff", action="store_true",
+                        help="planners: IAPF's cost per step on the differential-drive robot "
+                             "against the holonomic one (the four standard suites)")
     parser.add_argument("--noise", choices=["realistic", "harsh"], default=None,
                         help="env: the native vector env with sensor_noise (and both noises) "
                              "at this preset against none, on --env, --num-envs N")

@@ -287,6 +287,46 @@ def bench_dwa_steps(env_ids: Sequence[str] = DEFAULT_IAPF_ENV_IDS,
     return bench_iapf_steps(env_ids, seeds, repeats, DWAPolicy, "dwa")
 
 
+#: the standard suites and their differential-drive twins (issue 19's step-cost target)
+DIFF_PAIRS: tuple[tuple[str, str], ...] = (
+    ("IAPF-Nav-v0", "IAPF-Nav-Diff-v0"), ("IAPF-Nav-Trap-v0", "IAPF-Nav-Trap-Diff-v0"),
+    ("IAPF-Nav-Unknown-v0", "IAPF-Nav-Unknown-Diff-v0"),
+    ("IAPF-Nav-Dynamic-v0", "IAPF-Nav-Dynamic-Diff-v0"))
+
+
+def bench_diff_steps(seeds: Sequence[int] = range(10_000, 10_005),
+                     pairs: Sequence[tuple[str, str]] = DIFF_PAIRS) -> dict[str, float | int]:
+    """IAPF's cost per control step on the differential-drive robot against the holonomic
+    one (issue 19's target: a diff median at most 1.3x): thread CPU time of every
+    ``predict`` over whole episodes, the holonomic and the diff episode of each suite and seed
+    run one after the other in this process (so a busy spell of the machine hits both), medians
+    and p99 over all steps, and their ratios."""
+    holonomic: list[np.ndarray] = []
+    diff: list[np.ndarray] = []
+    for seed in seeds:
+        for holonomic_id, diff_id in pairs:
+            for env_id, store in ((holonomic_id, holonomic), (diff_id, diff)):
+                env = gym.make(env_id)
+                try:
+                    store.append(_timed_episode(env, int(seed))[1])
+                finally:
+                    env.close()
+    if not holonomic:
+        raise ValueError("seeds: expected at least one seed, got none")
+    hol, dif = np.concatenate(holonomic), np.concatenate(diff)
+    result: dict[str, float | int] = {
+        "iapf_holonomic_step_cpu_ms_median": float(np.median(hol)),
+        "iapf_holonomic_step_cpu_ms_p99": float(np.percentile(hol, 99)),
+        "iapf_diff_step_cpu_ms_median": float(np.median(dif)),
+        "iapf_diff_step_cpu_ms_p99": float(np.percentile(dif, 99)),
+        "iapf_holonomic_steps": int(hol.size), "iapf_diff_steps": int(dif.size)}
+    result["diff_over_holonomic_median"] = (result["iapf_diff_step_cpu_ms_median"]
+                                            / result["iapf_holonomic_step_cpu_ms_median"])
+    result["diff_over_holonomic_p99"] = (result["iapf_diff_step_cpu_ms_p99"]
+                                         / result["iapf_holonomic_step_cpu_ms_p99"])
+    return result
+
+
 def _suite_key(env_id: str) -> str:
     """``IAPF-Nav-Trap-v0`` -> ``trap``; the plain ``IAPF-Nav-v0`` is ``paper``."""
     name = env_id.removesuffix("-v0").removeprefix("IAPF-Nav")
