@@ -55,15 +55,11 @@ import gymnasium as gym
 import numpy as np
 
 from agents.evaluation.harness import (
-    EpisodeRecord,
     EpisodeResult,
     EpisodeTask,
     Suite,
-    exact_reference,
-    scenario_difficulty,
-    social_and_barn,
+    episode_result,
 )
-from agents.evaluation.metrics import min_clearance, path_length, smoothness
 from iapf_gym.scenario import Scenario
 
 __all__ = [
@@ -448,47 +444,10 @@ def run_batch(tasks: Sequence[EpisodeTask]) -> list[EpisodeResult]:
                     "reset_mask": parked})
     finally:
         env.close()
-    return [_result(task, scenarios[index], dt[index], positions[index], movers[index],
+    return [episode_result(task, scenarios[index], dt[index], positions[index], movers[index],
                     has_movers[index], final[index], int(compute_ns[index]),
                     policy.plans(index), max_speed[index])
             for index, task in enumerate(tasks)]
-
-
-def _result(task: EpisodeTask, scenario: Scenario, dt: float, positions: list[np.ndarray],
-            movers: list[np.ndarray], has_movers: bool, final: Mapping[str, Any],
-            compute_ns: int, plans: tuple[np.ndarray, ...], max_speed: float) -> EpisodeResult:
-    """The episode's result, computed as :func:`~agents.evaluation.harness.run_episode` does."""
-    trajectory = np.asarray(positions)
-    steps = len(trajectory) - 1
-    success, collision = bool(final["is_success"]), bool(final["collision"])
-    social, barn = social_and_barn(scenario, trajectory, movers, dt, max_speed, success)
-    record = EpisodeRecord(
-        policy=task.policy,
-        scenario=scenario.name,
-        seed=int(task.seed),
-        success=success,
-        collision=collision,
-        timeout=not (success or collision),
-        steps=steps,
-        path_length=path_length(trajectory),
-        reference_length=exact_reference(scenario).length,
-        time_s=round(steps * dt, 9),
-        min_clearance=min_clearance(trajectory, scenario, dt,
-                                    np.asarray(movers) if has_movers else None),
-        compute_ms_per_step=compute_ns * 1e-6 / max(steps, 1),
-        difficulty=scenario_difficulty(scenario),
-        social=social,
-        barn_score=barn,
-    )
-    keep = task.keep_trajectory
-    return EpisodeResult(
-        record=record,
-        smoothness=smoothness(trajectory),
-        final_distance=float(final["distance_to_goal"]),
-        positions=trajectory if keep else None,
-        scenario=scenario if keep else None,
-        plans=plans if keep else (),
-    )
 
 
 # -- jobs for the workers ----------------------------------------------------------------------

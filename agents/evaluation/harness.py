@@ -99,6 +99,7 @@ __all__ = [
     "Summary",
     "check_policy_spec",
     "check_seed",
+    "episode_result",
     "evaluate",
     "evaluate_command",
     "exact_reference",
@@ -589,9 +590,23 @@ def run_episode(task: EpisodeTask) -> EpisodeResult:
                 movers.append(env.unwrapped.ground_truth_obstacles()[static_count:, :2])
     finally:
         env.close()
+    plans = _plans(policy) if task.keep_trajectory else ()
+    return episode_result(task, scenario, dt, positions, movers, has_movers, info,
+                          compute_ns, plans, max_speed)
+
+
+def episode_result(task: EpisodeTask, scenario: Scenario, dt: float,
+                   positions: list[np.ndarray], movers: list[np.ndarray], has_movers: bool,
+                   final: Mapping[str, Any], compute_ns: int, plans: tuple[np.ndarray, ...],
+                   max_speed: float) -> EpisodeResult:
+    """An episode's result from what its run gathered: the record (its metrics computed
+    from the trajectory, the movers' ground truth and the last step's ``final`` info) and,
+    with ``task.keep_trajectory``, the positions, scenario and ``plans``. One function for
+    :func:`run_episode` and the batched path (:mod:`agents.evaluation.batched`), so that
+    their records agree by construction."""
     trajectory = np.asarray(positions)
     steps = len(trajectory) - 1
-    success, collision = bool(info["is_success"]), bool(info["collision"])
+    success, collision = bool(final["is_success"]), bool(final["collision"])
     social, barn = social_and_barn(scenario, trajectory, movers, dt, max_speed, success)
     record = EpisodeRecord(
         policy=task.policy,
@@ -602,7 +617,7 @@ def run_episode(task: EpisodeTask) -> EpisodeResult:
         timeout=not (success or collision),
         steps=steps,
         path_length=path_length(trajectory),
-        reference_length=exact_reference(scenario).length,  # the length reference_length gives
+        reference_length=exact_reference(scenario).length,
         time_s=round(steps * dt, 9),
         min_clearance=min_clearance(trajectory, scenario, dt,
                                     np.asarray(movers) if has_movers else None),
@@ -615,10 +630,10 @@ def run_episode(task: EpisodeTask) -> EpisodeResult:
     return EpisodeResult(
         record=record,
         smoothness=smoothness(trajectory),
-        final_distance=float(info["distance_to_goal"]),
+        final_distance=float(final["distance_to_goal"]),
         positions=trajectory if keep else None,
         scenario=scenario if keep else None,
-        plans=_plans(policy) if keep else (),
+        plans=plans if keep else (),
     )
 
 
