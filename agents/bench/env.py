@@ -168,14 +168,11 @@ def bench_vector_env(env_id: str = "IAPF-Nav-v0", num_envs: Sequence[int] = VECT
     return result
 
 
-def bench_kinematics(env_id: str = "IAPF-Nav-v0", num_envs: int = 64, steps: int = 20_000,
-                     repeats: int = 5, seed: int = 0) -> dict[str, Any]:
-    """Env-steps/s of the native vector env with the holonomic and the diff robot (issue 19)
-    under random actions, in one run: alternating rounds of about ``steps`` env-steps each
-    after an untimed warm-up, medians, and ``diff_over_holonomic`` (target >= 0.8).
-
-    :param env_id: the suite; the diff robot is the same id with ``kinematics="diff"``.
-    """
+def _alternating_rates(env_id: str, num_envs: int, steps: int, repeats: int, seed: int,
+                       settings: dict[str, dict[str, Any]]) -> dict[str, float]:
+    """Median env-steps/s of one native vector env per setting (its ``make_vec`` kwargs),
+    timed in alternating rounds of about ``steps`` env-steps each, after an untimed warm-up,
+    on the same random actions: a busy spell of the machine hits every setting alike."""
     if steps < 1 or repeats < 1 or num_envs < 1:
         raise ValueError(f"steps, repeats and num_envs: expected positive integers, got "
                          f"{steps}, {repeats}, {num_envs}")
@@ -184,20 +181,35 @@ def bench_kinematics(env_id: str = "IAPF-Nav-v0", num_envs: int = 64, steps: int
     actions = rng.uniform(-1.0, 1.0, size=(count, num_envs, 2)).astype(np.float32)
     runners: dict[str, Callable[[int], float]] = {}
     closers: list[Any] = []
-    for kinematics in ("holonomic", "diff"):
-        env = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
-                           kinematics=kinematics)
-        closers.append(env)
-        runners[kinematics] = _vector_runner(env, actions, seed)
-    rates: dict[str, list[float]] = {name: [] for name in runners}
-    for run in runners.values():
-        run(max(count, 300))
-    for _ in range(repeats):
-        for name, run in runners.items():
-            rates[name].append(run(count))
-    for env in closers:
-        env.close()
-    medians = {name: statistics.median(values) for name, values in rates.items()}
+    try:
+        for name, kwargs in settings.items():
+            env = gym.make_vec(env_id, num_envs=num_envs,
+                               vectorization_mode="vector_entry_point", **kwargs)
+            closers.append(env)
+            runners[name] = _vector_runner(env, actions, seed)
+        rates: dict[str, list[float]] = {name: [] for name in runners}
+        for run in runners.values():
+            run(max(count, 300))
+        for _ in range(repeats):
+            for name, run in runners.items():
+                rates[name].append(run(count))
+    finally:
+        for env in closers:
+            env.close()
+    return {name: statistics.median(values) for name, values in rates.items()}
+
+
+def bench_kinematics(env_id: str = "IAPF-Nav-v0", num_envs: int = 64, steps: int = 20_000,
+                     repeats: int = 5, seed: int = 0) -> dict[str, Any]:
+    """Env-steps/s of the native vector env with the holonomic and the diff robot (issue 19)
+    under random actions, in one run: alternating rounds of about ``steps`` env-steps each
+    after an untimed warm-up, medians, and ``diff_over_holonomic`` (target >= 0.8).
+
+    :param env_id: the suite; the diff robot is the same id with ``kinematics="diff"``.
+    """
+    medians = _alternating_rates(env_id, num_envs, steps, repeats, seed,
+                                 {kinematics: {"kinematics": kinematics}
+                                  for kinematics in ("holonomic", "diff")})
     return {"env_id": env_id, "num_envs": num_envs, "steps": steps, "repeats": repeats,
             "holonomic_steps_per_s": medians["holonomic"], "diff_steps_per_s": medians["diff"],
             "diff_over_holonomic": medians["diff"] / medians["holonomic"]}
@@ -224,31 +236,11 @@ def bench_noise(env_id: str = "IAPF-Nav-v0", num_envs: int = 64, steps: int = 20
 
     :param env_kwargs: further kwargs for every env (``kinematics="diff"``, ...).
     """
-    if steps < 1 or repeats < 1 or num_envs < 1:
-        raise ValueError(f"steps, repeats and num_envs: expected positive integers, got "
-                         f"{steps}, {repeats}, {num_envs}")
     base = dict(env_kwargs or {})
-    rng = np.random.default_rng(seed)
-    count = max(math.ceil(steps / num_envs), MIN_VECTOR_STEPS)
-    actions = rng.uniform(-1.0, 1.0, size=(count, num_envs, 2)).astype(np.float32)
     settings = {"none": {}, "none_again": {}, **{name: {key: preset for key in kwargs}
                                                  for name, kwargs in NOISE_SETTINGS.items()}}
-    runners: dict[str, Callable[[int], float]] = {}
-    closers: list[Any] = []
-    for name, kwargs in settings.items():
-        env = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
-                           **{**base, **kwargs})
-        closers.append(env)
-        runners[name] = _vector_runner(env, actions, seed)
-    rates: dict[str, list[float]] = {name: [] for name in runners}
-    for run in runners.values():
-        run(max(count, 300))
-    for _ in range(repeats):
-        for name, run in runners.items():
-            rates[name].append(run(count))
-    for env in closers:
-        env.close()
-    medians = {name: statistics.median(values) for name, values in rates.items()}
+    medians = _alternating_rates(env_id, num_envs, steps, repeats, seed,
+                                 {name: {**base, **kwargs} for name, kwargs in settings.items()})
     result: dict[str, Any] = {"env_id": env_id, "num_envs": num_envs, "steps": steps,
                               "repeats": repeats, "preset": preset, "env_kwargs": base}
     for name, value in medians.items():

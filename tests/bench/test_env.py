@@ -49,3 +49,14 @@ def test_noise_bench_reports_ratios_and_its_controls() -> None:
         result["sensor_call_us"] * 1e-6 * result["none_steps_per_s"] / 4)
     with pytest.raises(ValueError, match="positive"):
         bench_noise(num_envs=0)
+
+
+def test_kinematics_bench_reports_both_robots_and_their_ratio() -> None:
+    from agents.bench.env import bench_kinematics
+
+    result = bench_kinematics(num_envs=4, steps=200, repeats=1)
+    assert result["diff_over_holonomic"] == (result["diff_steps_per_s"]
+                                             / result["holonomic_steps_per_s"])
+    assert result["holonomic_steps_per_s"] > 0 and result["diff_steps_per_s"] > 0
+    with pytest.raises(ValueError, match="positive"):
+        bench_kinematics(repeats=0)
