@@ -65,8 +65,10 @@ neighbours of flat cell ``n`` are ``n + offset`` with no bounds checks.
 from __future__ import annotations
 
 import functools
+import importlib.util
 import math
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 
@@ -238,6 +240,50 @@ def _distinct(cells: np.ndarray) -> np.ndarray:
     return np.array(sorted(set(cells.tolist())), dtype=np.intp)
 
 
+@functools.cache
+def _kernel() -> ModuleType | None:
+    """:mod:`agents.planners.occupancy_kernel` (imports numba), or None without numba."""
+    if importlib.util.find_spec("numba") is None:
+        return None
+    from agents.planners import occupancy_kernel
+
+    return occupancy_kernel
+
+
+def _samples(spec: GridSpec, robot_radius: float, subsamples: int
+             ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(sample spacing [m], sample abscissae, ordinates, and the robot disk's clearance to the
+    nearest vertical and horizontal wall at each) of :func:`clearance_field`."""
+    k = int(subsamples)
+    step = spec.resolution / k
+    xs = (np.arange(spec.columns * k) + 0.5) * step
+    ys = (np.arange(spec.rows * k) + 0.5) * step
+    width, height = spec.size
+    wall_x = np.minimum(xs, width - xs) - robot_radius
+    wall_y = np.minimum(ys, height - ys) - robot_radius
+    return step, xs, ys, wall_x, wall_y
+
+
+def clearance_below(spec: GridSpec, circles: np.ndarray, robot_radius: float, reach: float,
+                    threshold: float, strict: bool = False, subsamples: int = 1
+                    ) -> np.ndarray:
+    """``clearance_field(spec, circles, robot_radius, reach, subsamples) <= threshold`` (``<``
+    if ``strict``), the same booleans; with numba (the fast extra) and ``reach > threshold``
+    computed without the float field (a sample is below when one of its clearances is: the
+    walls', or one circle's), which saves the field's allocation and the per-circle numpy
+    calls (three of these per guided env's reset, the lidar mapper's raster of 800,000 cells
+    among them)."""
+    circles = np.asarray(circles, dtype=np.float64).reshape(-1, 3)
+    kernel = _kernel()
+    if kernel is None or not reach > threshold:
+        field = clearance_field(spec, circles, robot_radius, reach, subsamples)
+        return field < threshold if strict else field <= threshold
+    step, xs, ys, wall_x, wall_y = _samples(spec, robot_radius, subsamples)
+    return kernel.circles_below(xs, ys, wall_x, wall_y, np.ascontiguousarray(circles),
+                                float(robot_radius), float(reach), float(step),
+                                float(threshold), bool(strict))
+
+
 def clearance_field(spec: GridSpec, circles: np.ndarray, robot_radius: float, reach: float,
                     subsamples: int = 1) -> np.ndarray:
     """Clearance ``rho`` [m] of the robot disk at sample points of every cell: the distance from
@@ -247,16 +293,16 @@ def clearance_field(spec: GridSpec, circles: np.ndarray, robot_radius: float, re
     :returns: (rows * k, columns * k) float64, the samples of cell (i, j) in the block
         ``[i k:(i + 1) k, j k:(j + 1) k]``.
     """
-    k = int(subsamples)
-    step = spec.resolution / k
-    xs = (np.arange(spec.columns * k) + 0.5) * step
-    ys = (np.arange(spec.rows * k) + 0.5) * step
-    width, height = spec.size
-    wall_x = np.minimum(xs, width - xs) - robot_radius
-    wall_y = np.minimum(ys, height - ys) - robot_radius
+    step, xs, ys, wall_x, wall_y = _samples(spec, robot_radius, subsamples)
     field = np.minimum(wall_y[:, None], wall_x[None, :])
     np.minimum(field, reach, out=field)
-    for x, y, radius in np.asarray(circles, dtype=np.float64).reshape(-1, 3):
+    circles = np.asarray(circles, dtype=np.float64).reshape(-1, 3)
+    kernel = _kernel() if len(circles) else None
+    if kernel is not None:  # the same field, the loop compiled (numba, the fast extra)
+        kernel.circles_min(field, xs, ys, np.ascontiguousarray(circles), float(robot_radius),
+                           float(reach), float(step))
+        return field
+    for x, y, radius in circles:
         extent = radius + robot_radius + reach
         # only the bounding box of the circle's reach is touched
         c0 = max(0, math.floor((x - extent) / step))
@@ -275,8 +321,7 @@ def clearance_field(spec: GridSpec, circles: np.ndarray, robot_radius: float, re
 def inflated_circles(spec: GridSpec, circles: np.ndarray, inflation: float) -> np.ndarray:
     """Cells (rows, columns) whose centre lies within ``radius + inflation`` of a circle (K, 3:
     x, y, radius [m]) or within ``inflation`` of a wall."""
-    field = clearance_field(spec, circles, 0.0, inflation + spec.resolution)
-    return field <= inflation
+    return clearance_below(spec, circles, 0.0, inflation + spec.resolution, inflation)
 
 
 def known_cost(spec: GridSpec, circles: np.ndarray, robot_radius: float, model: CostModel
@@ -288,8 +333,8 @@ def known_cost(spec: GridSpec, circles: np.ndarray, robot_radius: float, model: 
     rows, columns = spec.shape
     k = SUBSAMPLES
     reach_lethal = model.lethal_tolerance + spec.resolution
-    samples = clearance_field(spec, circles, robot_radius, reach_lethal, k)
-    covered = samples < model.lethal_tolerance
+    covered = clearance_below(spec, circles, robot_radius, reach_lethal, model.lethal_tolerance,
+                              strict=True, subsamples=k)
     lethal = covered.reshape(rows, k, columns, k).all(axis=(1, 3))
     centre = clearance_field(spec, circles, robot_radius, model.reach + spec.resolution)
     cost = model.factor(centre)

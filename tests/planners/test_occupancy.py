@@ -13,9 +13,11 @@ from agents.planners.occupancy import (
     CostModel,
     GridSpec,
     OccupancyGrid,
+    clearance_below,
     clearance_field,
     disk_offsets,
     inflated_circles,
+    known_cost,
 )
 
 PAPER = GridSpec((25.0, 20.0), 0.1)
@@ -285,3 +287,46 @@ def test_bad_grid_arguments() -> None:
         CostModel(decay_length=-1.0)
     with pytest.raises(ValueError, match="max_cells: expected at least 4"):
         GridSpec.for_world((25.0, 20.0), 0.1, max_cells=1)
+
+
+def _random_circles(rng: np.random.Generator, world: tuple[float, float]) -> np.ndarray:
+    count = int(rng.integers(0, 40))
+    return np.column_stack([rng.uniform(-2.0, world[0] + 2.0, count),
+                            rng.uniform(-2.0, world[1] + 2.0, count),
+                            rng.uniform(0.0, 2.0, count)])
+
+
+def test_compiled_fields_give_the_numpy_numbers(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The numba kernels of the known layer (clearance field, the booleans below a threshold,
+    hence the known cost and the lidar mapper's raster) give the numpy path's numbers bit for
+    bit, on random worlds, resolutions and circles (walls crossed and boxes clipped)."""
+    pytest.importorskip("numba")
+    from agents.planners import occupancy
+
+    rng = np.random.default_rng(7)
+    cases = []
+    for _ in range(25):
+        world = (float(rng.uniform(3.0, 40.0)), float(rng.uniform(3.0, 40.0)))
+        spec = GridSpec.for_world(world, float(rng.choice([0.05, 0.1, 0.25])))
+        cases.append((spec, _random_circles(rng, world), float(rng.uniform(0.0, 0.5))))
+
+    def outputs() -> list[np.ndarray]:
+        out: list[np.ndarray] = []
+        for spec, circles, radius in cases:
+            out.append(clearance_field(spec, circles, radius, 0.7, 3))
+            out.append(clearance_field(spec, circles, radius, 0.7))
+            out.append(clearance_below(spec, circles, radius, 0.2, 0.12, strict=True,
+                                       subsamples=3))
+            out.append(clearance_below(spec, circles, radius, 0.2, 0.2))  # reach == threshold
+            out.append(inflated_circles(spec, circles, radius))
+            out.extend(known_cost(spec, circles, radius + 0.05, MODEL))
+        return out
+
+    assert occupancy._kernel() is not None
+    compiled = outputs()
+    monkeypatch.setattr(occupancy, "_kernel", lambda: None)
+    pure = outputs()
+    assert len(compiled) == len(pure)
+    for a, b in zip(compiled, pure, strict=True):
+        assert a.dtype == b.dtype and a.shape == b.shape
+        assert a.tobytes() == b.tobytes()
