@@ -90,7 +90,7 @@ class TrackedObject:
         return math.hypot(float(velocity[0]), float(velocity[1]))
 
 
-@dataclass
+@dataclass(slots=True)
 class _Track:
     """A constant-velocity Kalman filter of one object's centre (the two axes share the
     covariance ``(p_pp, p_pv, p_vv)``)."""
@@ -109,7 +109,8 @@ class _Track:
     identity: int = 0
 
     def predict(self, dt: float, acceleration_var: float) -> None:
-        """One step of the constant-velocity model."""
+        """One step of the constant-velocity model (:meth:`ObjectTracker.update` runs the
+        same arithmetic inline, its noise terms computed once)."""
         self.x += self.vx * dt
         self.y += self.vy * dt
         p_pp = self.p_pp + 2.0 * dt * self.p_pv + dt * dt * self.p_vv
@@ -214,32 +215,39 @@ class ObjectTracker:
         :param unexplained: (n,) the returns the known map does not explain.
         """
         x, y = float(position[0]), float(position[1])
-        groups = self._groups(points, unexplained)
-        xs, ys = points[:, 0].tolist(), points[:, 1].tolist()
-        distances = ranges.tolist()
-        current: list[TrackedObject] = []
-        for beams in groups:
-            nearest = min(beams, key=distances.__getitem__)
-            distance = distances[nearest]
-            qx, qy = xs[nearest], ys[nearest]
-            scale = 1.0 / max(distance, 1e-9)
-            current.append(TrackedObject(np.array((qx, qy)), distance, 0.0, beams, 0,
-                                         np.array(((qx - x) * scale, (qy - y) * scale))))
-        clusters = self._clusters(groups, xs, ys, distances, len(distances))
+        # only the unexplained beams are visited (a handful of the 32 in a crowd): numpy
+        # picks them, the arithmetic on them stays in Python floats
+        flagged: list[int] = np.flatnonzero(unexplained).tolist()
+        count = len(ranges)
+        if flagged:
+            xs, ys = points[:, 0].tolist(), points[:, 1].tolist()
+            distances: list[float] = ranges.tolist()
+            groups = self._groups_of(flagged, xs, ys, count)
+        else:
+            xs = ys = distances = []
+            groups = []
+        # each object's nearest return
+        nearest = [min(beams, key=distances.__getitem__) for beams in groups]
+        clusters = self._clusters(groups, xs, ys, distances, count)
         measurements: list[tuple[float, float, float]] = []
+        body_radius, share = self.body_radius, self.beam_share * self.beam_spacing
         for cluster in clusters:
-            beams = [beam for index in cluster for beam in groups[index]]
-            mx = sum(xs[b] for b in beams) / len(beams)
-            my = sum(ys[b] for b in beams) / len(beams)
+            if len(cluster) == 1:
+                beams = groups[cluster[0]]
+            else:
+                beams = [beam for index in cluster for beam in groups[index]]
+            mx = sum([xs[b] for b in beams]) / len(beams)
+            my = sum([ys[b] for b in beams]) / len(beams)
             reach = math.hypot(mx - x, my - y)
             if reach > 1e-9:
-                mx += self.body_radius * (mx - x) / reach
-                my += self.body_radius * (my - y) / reach
-            sigma = 0.04 + self.beam_share * self.beam_spacing * reach
+                mx += body_radius * (mx - x) / reach
+                my += body_radius * (my - y) / reach
+            sigma = 0.04 + share * reach
             measurements.append((mx, my, sigma * sigma))
         moved = ((0.0, 0.0) if self._position is None
                  else (x - float(self._position[0]), y - float(self._position[1])))
-        self._associate(current, clusters, measurements, moved)
+        current = self._associate(x, y, groups, nearest, clusters, measurements, moved,
+                                  xs, ys, distances)
         self._position = np.array((x, y))
         self.objects = current
         return current
@@ -252,13 +260,13 @@ class ObjectTracker:
         if not groups:
             return []
         clusters: list[list[int]] = [[0]]
-        spacing = self.beam_spacing
+        spacing, join = self.beam_spacing, self.join_distance
 
         def close(a: int, b: int) -> bool:
             last, first = groups[a][-1], groups[b][0]
             if (first - last) % count != 1:
                 return False
-            limit = self.join_distance + spacing * max(distances[last], distances[first])
+            limit = join + spacing * max(distances[last], distances[first])
             return (xs[last] - xs[first]) ** 2 + (ys[last] - ys[first]) ** 2 <= limit * limit
 
         for index in range(1, len(groups)):
@@ -272,72 +280,104 @@ class ObjectTracker:
 
     def _groups(self, points: np.ndarray, unexplained: np.ndarray) -> list[list[int]]:
         """Runs of consecutive unexplained beams (cyclic) with close hit points."""
-        flags = unexplained.tolist()
-        count = len(flags)
-        if not any(flags):
+        flagged: list[int] = np.flatnonzero(unexplained).tolist()
+        if not flagged:
             return []
-        xs, ys = points[:, 0].tolist(), points[:, 1].tolist()
+        return self._groups_of(flagged, points[:, 0].tolist(), points[:, 1].tolist(),
+                               len(unexplained))
+
+    def _groups_of(self, flagged: list[int], xs: list[float], ys: list[float], count: int
+                   ) -> list[list[int]]:
+        """:meth:`_groups` from the unexplained beams' indices ``flagged`` (ascending, not
+        empty) of ``count``: a beam continues the run of its predecessor when that one is
+        unexplained too and their hit points lie within ``join_distance``. The runs are
+        listed from the first beam (lowest index) that continues none, so that no run is
+        cut by the wrap-around; every beam continuing its predecessor is one run all
+        round."""
         join2 = self.join_distance ** 2
-
-        def joined(a: int, b: int) -> bool:
-            return flags[a] and flags[b] and (xs[a] - xs[b]) ** 2 + (ys[a] - ys[b]) ** 2 <= join2
-
-        # start the sweep at a beam that does not continue its predecessor, so that no run
-        # is cut by the wrap-around
-        start = next((i for i in range(count) if not joined(i - 1, i)), None)
-        if start is None:  # one object all round
+        links: list[bool] = []
+        previous = flagged[-1]
+        for index in flagged:
+            links.append(previous == (index - 1) % count
+                         and (xs[previous] - xs[index]) ** 2
+                         + (ys[previous] - ys[index]) ** 2 <= join2)
+            previous = index
+        if False not in links:  # (every beam unexplained) one object all round
             return [list(range(count))]
+        first = links.index(False)
+        size = len(flagged)
         groups: list[list[int]] = []
-        for step in range(count):
-            index = (start + step) % count
-            if not flags[index]:
-                continue
-            if groups and joined(index - 1, index) and groups[-1][-1] == (index - 1) % count:
-                groups[-1].append(index)
+        for step in range(first, first + size):
+            k = step - size if step >= size else step
+            if links[k] and groups:
+                groups[-1].append(flagged[k])
             else:
-                groups.append([index])
+                groups.append([flagged[k]])
         return groups
 
-    def _associate(self, current: list[TrackedObject], clusters: list[list[int]],
-                   measurements: list[tuple[float, float, float]],
-                   moved: tuple[float, float]) -> None:
-        """Predict every track one step, match the scan's objects to them (greedy, nearest
-        pairs first, gated), correct the matched, start tracks for the rest, drop the lost.
+    def _associate(self, x: float, y: float, groups: list[list[int]], nearest: list[int],
+                   clusters: list[list[int]], measurements: list[tuple[float, float, float]],
+                   moved: tuple[float, float], xs: list[float], ys: list[float],
+                   distances: list[float]) -> list[TrackedObject]:
+        """Predict every track one step, match the scan's clusters to them (greedy, nearest
+        pairs first, gated), correct the matched, start tracks for the rest, drop the lost;
+        the scan's objects (one per group, in scan order) with their tracks' estimates.
 
+        :param x, y: the robot's position [m].
+        :param nearest: each group's nearest beam.
         :param moved: the robot's displacement since the previous scan [m].
         """
         dt = self.dt
         tracks = self._tracks
+        # the constant-velocity prediction (:meth:`_Track.predict`, inline)
+        var = self.acceleration_var
+        two_dt, dt2 = 2.0 * dt, dt * dt
+        q_pp, q_pv, q_vv = 0.25 * dt ** 4 * var, 0.5 * dt ** 3 * var, dt * dt * var
         for track in tracks:
-            track.predict(dt, self.acceleration_var)
-        pairs = []
-        gates = [(track.x, track.y, self.gate + 3.0 * math.sqrt(track.p_pp)) for track in tracks]
-        for i, (mx, my, _) in enumerate(measurements):
-            for j, (tx, ty, gate) in enumerate(gates):
-                dx, dy = mx - tx, my - ty
-                if abs(dx) <= gate and abs(dy) <= gate:
-                    distance = math.hypot(dx, dy)
-                    if distance <= gate:
-                        pairs.append((distance, i, j))
-        pairs.sort()
+            track.x += track.vx * dt
+            track.y += track.vy * dt
+            p_pv, p_vv = track.p_pv, track.p_vv
+            track.p_pp = track.p_pp + two_dt * p_pv + dt2 * p_vv + q_pp
+            track.p_pv = p_pv + dt * p_vv + q_pv
+            track.p_vv = p_vv + q_vv
         matched: dict[int, int] = {}
         used: set[int] = set()
-        for _, i, j in pairs:
-            if i in matched or j in used:
-                continue
-            matched[i] = j
-            used.add(j)
+        if tracks and measurements:
+            pairs = []
+            hypot, gate0 = math.hypot, self.gate
+            gates = [(track.x, track.y, gate0 + 3.0 * math.sqrt(track.p_pp))
+                     for track in tracks]
+            for i, (mx, my, _) in enumerate(measurements):
+                for j, (tx, ty, gate) in enumerate(gates):
+                    dx, dy = mx - tx, my - ty
+                    if -gate <= dx <= gate and -gate <= dy <= gate:
+                        distance = hypot(dx, dy)
+                        if distance <= gate:
+                            pairs.append((distance, i, j))
+            pairs.sort()
+            for _, i, j in pairs:
+                if i in matched or j in used:
+                    continue
+                matched[i] = j
+                used.add(j)
         cap = self.max_speed
         kept: list[_Track] = []
+        max_missed = self.max_missed
         for j, track in enumerate(tracks):
             if j not in used:
                 track.missed += 1
-                if track.missed <= self.max_missed:
+                if track.missed <= max_missed:
                     kept.append(track)
+        blend = self.blend
+        current: list[TrackedObject | None] = [None] * len(groups)
         for i, (cluster, (mx, my, noise_var)) in enumerate(zip(clusters, measurements,
                                                                strict=True)):
-            members = [current[index] for index in cluster]
-            obj = min(members, key=lambda member: member.distance)
+            # the cluster's nearest object (the first of equals)
+            first = cluster[0]
+            for index in cluster:
+                if distances[nearest[index]] < distances[nearest[first]]:
+                    first = index
+            distance = distances[nearest[first]]
             j = matched.get(i)
             if j is None:
                 track = _Track(mx, my, 0.0, 0.0, noise_var, 0.0, self.initial_speed_var,
@@ -352,23 +392,29 @@ class ObjectTracker:
                     track.vy *= cap / speed
                 if track.missed == 0:
                     # u = d-dot + v_robot . n, the robot's velocity from its displacement
-                    approach = moved[0] * float(obj.direction[0]) + moved[1] * float(
-                        obj.direction[1])
-                    measured = (obj.distance - track.distance + approach) / dt
-                    radial = (1.0 - self.blend) * track.radial_speed + self.blend * measured
+                    beam = nearest[first]
+                    scale = 1.0 / max(distance, 1e-9)
+                    approach = (moved[0] * ((xs[beam] - x) * scale)
+                                + moved[1] * ((ys[beam] - y) * scale))
+                    measured = (distance - track.distance + approach) / dt
+                    radial = (1.0 - blend) * track.radial_speed + blend * measured
                     track.radial_speed = max(-cap, min(cap, radial))
                 track.age += 1
                 track.missed = 0
-            track.distance = obj.distance
+            track.distance = distance
             kept.append(track)
-            for member in members:
-                member.radial_speed = track.radial_speed
-                member.age = track.age
-                member.track_velocity = np.array((track.vx, track.vy))
-                member.velocity_std = math.sqrt(track.p_vv)
-                member.center = np.array((track.x, track.y))
-                member.track_id = track.identity
+            velocity_std = math.sqrt(track.p_vv)
+            for index in cluster:
+                beam = nearest[index]
+                qx, qy, d = xs[beam], ys[beam], distances[beam]
+                scale = 1.0 / max(d, 1e-9)
+                current[index] = TrackedObject(
+                    np.array((qx, qy)), d, track.radial_speed, groups[index], track.age,
+                    np.array(((qx - x) * scale, (qy - y) * scale)),
+                    np.array((track.vx, track.vy)), velocity_std,
+                    np.array((track.x, track.y)), track.identity)
         self._tracks = kept
+        return current  # type: ignore[return-value]  (every group is in one cluster)
 
 
 def return_motion(objects: list[TrackedObject], count: int, confirmed: np.ndarray | None,

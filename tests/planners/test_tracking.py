@@ -131,3 +131,52 @@ def test_bad_parameters_name_the_field() -> None:
         ObjectTracker(0.1, max_missed=-1)
     with pytest.raises(ValueError, match="acceleration_std"):
         ObjectTracker(0.1, acceleration_std=math.nan)
+
+
+
+def _sweep_groups(points: np.ndarray, unexplained: np.ndarray, join: float
+                  ) -> list[list[int]]:
+    """The object runs by a sweep over every beam (the tracker's definition, visiting the
+    explained beams too): a beam continues its predecessor's run when both are unexplained
+    and their hit points lie within ``join``; the sweep starts at the first beam that does
+    not continue its predecessor."""
+    count = len(unexplained)
+    flags = unexplained.tolist()
+
+    def joined(a: int, b: int) -> bool:
+        return bool(flags[a] and flags[b]
+                    and float(np.sum((points[a] - points[b]) ** 2)) <= join * join)
+
+    start = next((i for i in range(count) if not joined(i - 1, i)), None)
+    if start is None:
+        return [list(range(count))] if count else []
+    groups: list[list[int]] = []
+    for step in range(count):
+        index = (start + step) % count
+        if flags[index]:
+            if groups and joined(index - 1, index):
+                groups[-1].append(index)
+            else:
+                groups.append([index])
+    return groups
+
+
+def test_objects_are_the_runs_of_a_sweep_over_every_beam() -> None:
+    """The tracker visits only the unexplained beams; its runs (and their order, from the
+    lowest beam that starts one) are those of a sweep over all beams, wrap-around included,
+    on random scans: sparse and dense flags, every beam unexplained, all joined or cut."""
+    rng = np.random.default_rng(7)
+    angles = np.linspace(0.0, 2.0 * math.pi, 32, endpoint=False)
+    ring = np.column_stack((np.cos(angles), np.sin(angles)))
+    tracker = ObjectTracker(0.1, join_distance=0.4)
+    for trial in range(400):
+        share = (0.1, 0.5, 0.9, 1.0)[trial % 4]
+        unexplained = rng.random(32) < share
+        # a ring of radius 1-3 m: neighbours 0.2-0.6 m apart, some cut by the 0.4 m join
+        points = rng.uniform(1.0, 3.0) * ring + rng.normal(0.0, 0.05, (32, 2))
+        if trial % 8 == 7:
+            points = 0.5 * ring  # every neighbour joined: one object all round
+        expected = _sweep_groups(points, unexplained, 0.4)
+        assert tracker._groups(points, unexplained) == expected
+        objects = tracker.update(np.zeros(2), points, np.hypot(*points.T), unexplained)
+        assert [obj.beams for obj in objects] == expected
