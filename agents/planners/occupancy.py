@@ -335,7 +335,9 @@ def known_cost(spec: GridSpec, circles: np.ndarray, robot_radius: float, model: 
     reach_lethal = model.lethal_tolerance + spec.resolution
     covered = clearance_below(spec, circles, robot_radius, reach_lethal, model.lethal_tolerance,
                               strict=True, subsamples=k)
-    lethal = covered.reshape(rows, k, columns, k).all(axis=(1, 3))
+    kernel = _kernel()
+    lethal = (covered.reshape(rows, k, columns, k).all(axis=(1, 3)) if kernel is None
+              else kernel.blocks_all(covered, k))
     centre = clearance_field(spec, circles, robot_radius, model.reach + spec.resolution)
     cost = model.factor(centre)
     cost[lethal] = np.inf

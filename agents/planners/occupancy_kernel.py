@@ -81,3 +81,24 @@ def circles_below(xs: np.ndarray, ys: np.ndarray, wall_x: np.ndarray, wall_y: np
                 if rho < threshold if strict else rho <= threshold:
                     out[row, column] = True
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def blocks_all(samples: np.ndarray, k: int) -> np.ndarray:
+    """Whether every sample of each ``k x k`` block of ``samples`` (rows * k, columns * k) is
+    set: ``samples.reshape(rows, k, columns, k).all(axis=(1, 3))``, which numpy reduces slowly
+    over the two strided axes."""
+    rows, columns = samples.shape[0] // k, samples.shape[1] // k
+    out = np.empty((rows, columns), dtype=np.bool_)
+    for row in range(rows):
+        for column in range(columns):
+            full = True
+            for i in range(row * k, row * k + k):
+                for j in range(column * k, column * k + k):
+                    if not samples[i, j]:
+                        full = False
+                        break
+                if not full:
+                    break
+            out[row, column] = full
+    return out
