@@ -275,7 +275,8 @@ class GlobalLayer:
 
     # -- step ---------------------------------------------------------------------------------
     def update(self, position: np.ndarray, ranges: np.ndarray, step: int,
-               directions: np.ndarray | None = None, heading: float = 0.0) -> GlobalStep:
+               directions: np.ndarray | None = None, heading: float = 0.0,
+               scan: tuple[np.ndarray, np.ndarray] | None = None) -> GlobalStep:
         """Fold one scan into the map, replan if needed, return the lookahead point.
 
         :param position: robot centre [m].
@@ -283,6 +284,8 @@ class GlobalLayer:
         :param step: index of this control step in the episode (0 at the first update).
         :param directions: (n, 2) this scan's world-frame beam directions (the episode's when
             ``None``); ``heading``: their turn from ``lidar_angles`` [rad] (diff drive).
+        :param scan: this scan's ``(points, unexplained)`` computed by the caller
+            (:meth:`agents.planners.mapping.LidarMapper.update`); ``None``: by the mapper.
         """
         episode, grid, mapper = self.episode, self.grid, self.mapper
         if episode is None or grid is None or mapper is None:
@@ -295,7 +298,8 @@ class GlobalLayer:
             return GlobalStep(None, math.inf, hit_points, np.zeros(len(ranges), dtype=bool),
                               empty)
         p = self.params
-        points, unexplained, new_cells = mapper.update(position, ranges, directions, heading)
+        points, unexplained, new_cells = mapper.update(position, ranges, directions, heading,
+                                                       scan)
         steps_since_plan = step - self._last_plan_step
         dt = episode.dt
 

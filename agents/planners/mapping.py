@@ -136,8 +136,20 @@ class LidarMapper:
         rows = np.minimum(np.maximum(scaled[:, 1], 0), raster.rows - 1)
         return self._explained[rows * raster.columns + columns]
 
+    def raster(self) -> tuple[float, int, int, np.ndarray] | None:
+        """What :meth:`explained` reads, for a caller that computes many scans' lookups at
+        once (the batched guided adapter): ``(1 / resolution, columns, rows, the flat raster
+        of explained cells)``; a return at ``point`` is explained by
+        ``raster[min(max(int(y * scale), 0), rows - 1) * columns + min(max(int(x * scale), 0),
+        columns - 1)]`` (the truncation of ``astype(np.intp)``). ``None`` without a raster."""
+        raster = self._raster
+        if raster is None:
+            return None
+        return 1.0 / raster.resolution, raster.columns, raster.rows, self._explained
+
     def update(self, position: np.ndarray, ranges: np.ndarray,
-               directions: np.ndarray | None = None, heading: float = 0.0
+               directions: np.ndarray | None = None, heading: float = 0.0,
+               scan: tuple[np.ndarray, np.ndarray] | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Fold one scan into the grid: take evidence from the marked cells the beams see
         through, add evidence to the cells of the returns the map does not explain.
@@ -147,6 +159,10 @@ class LidarMapper:
             ``None``.
         :param heading: the angle [rad] by which the beams are turned from the episode's
             ``lidar_angles`` (a diff robot's heading; 0 for holonomic).
+        :param scan: ``(points, unexplained)``, this scan's hit points and unexplained returns
+            as this method computes them first (``position + ranges * directions``; the hits,
+            ``ranges < lidar_max_range * (1 - 1e-6)``, not explained by :meth:`raster`),
+            computed by the caller for many scans at once; ``None``: computed here.
         :returns: (hit point of every beam (n, 2) [m], mask of the unexplained returns (n,),
             padded flat indices of the newly marked cells).
         """
@@ -154,9 +170,12 @@ class LidarMapper:
         if directions is None:
             directions = episode.beam_directions
         self._heading = heading
-        hit = ranges < episode.lidar_max_range * (1.0 - 1e-6)
-        points = position[None, :] + ranges[:, None] * directions
-        unexplained = hit & ~self.explained(points)
+        if scan is None:
+            hit = ranges < episode.lidar_max_range * (1.0 - 1e-6)
+            points = position[None, :] + ranges[:, None] * directions
+            unexplained = hit & ~self.explained(points)
+        else:
+            points, unexplained = scan
         self.newly_confirmed = np.empty(0, dtype=np.intp)
         if grid.sensed_cells.size:
             if self._uniform:

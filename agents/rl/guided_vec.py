@@ -133,6 +133,13 @@ class VecGuidedObservation(VecEnvWrapper):
         self._range = np.zeros(n)
         self._size = np.zeros(n, dtype=np.intp)
         self._diff = np.zeros(n, dtype=bool)
+        # and each env's lidar mapper's raster (LidarMapper.raster), for its scan's lookups
+        self._hit_limit = np.zeros(n)
+        self._directions: np.ndarray | None = None  # (n, beams, 2)
+        self._raster_scale = np.ones(n)
+        self._raster_columns = np.ones(n, dtype=np.intp)
+        self._raster_rows = np.ones(n, dtype=np.intp)
+        self._rasters: list[np.ndarray | None] = [None] * n
         self._segments = PathSegments(n)
 
     def _start(self, index: int) -> None:
@@ -148,6 +155,18 @@ class VecGuidedObservation(VecEnvWrapper):
             self._range[index] = episode.lidar_max_range
             self._size[index] = episode.observation_size
             self._diff[index] = episode.is_diff
+            self._hit_limit[index] = episode.lidar_max_range * (1.0 - 1e-6)
+            directions = episode.beam_directions
+            if self._directions is None or self._directions.shape[1:] != directions.shape:
+                self._directions = np.zeros((self.num_envs, *directions.shape))
+            self._directions[index] = directions
+            mapper = guide.layer.mapper
+            raster = None if mapper is None else mapper.raster()
+            self._rasters[index] = None if raster is None else raster[3]
+            if raster is not None:
+                self._raster_scale[index] = raster[0]
+                self._raster_columns[index] = raster[1]
+                self._raster_rows[index] = raster[2]
 
     def _reset_info(self, index: int) -> dict[str, Any]:
         base = self.venv  # wrappers keep reset_infos of their own: ask the env underneath
@@ -256,6 +275,16 @@ class VecGuidedObservation(VecEnvWrapper):
         positions = self._goal - obs[:, 0:2] * self._world
         velocities = obs[:, 2:4] * self._max_speed[:, None]
         ranges = obs[:, 4:] * self._range[:, None]
+        # the lidar mappers' first step (LidarMapper.update): hit points, raster lookups
+        directions = self._directions
+        if directions is None or directions.shape[1] != ranges.shape[1]:
+            raise RuntimeError("features: expected reset(info) after env.reset, got no episode")
+        hits = ranges < self._hit_limit[:, None]
+        points = positions[:, None, :] + ranges[:, :, None] * directions
+        scaled = (points * self._raster_scale[:, None, None]).astype(np.intp)
+        columns = self._raster_columns[:, None]
+        lookup = (np.minimum(np.maximum(scaled[:, :, 1], 0), self._raster_rows[:, None] - 1)
+                  * columns + np.minimum(np.maximum(scaled[:, :, 0], 0), columns - 1))
         features = np.empty((self.num_envs, GUIDE_SIZE), dtype=np.float32)
         features[:] = _NO_PATH
         with_path: list[int] = []
@@ -271,7 +300,10 @@ class VecGuidedObservation(VecEnvWrapper):
             position, scan = positions[index], ranges[index]
             perception = Perception(position, velocities[index], scan,
                                     episode.beam_directions)
-            step = guide.layer.update(position, scan, guide._step)
+            raster = self._rasters[index]
+            step = guide.layer.update(
+                position, scan, guide._step, scan=None if raster is None else (
+                    points[index], hits[index] & ~raster[lookup[index]]))
             guide._step += 1
             guide.last = step
             guide.perception = perception

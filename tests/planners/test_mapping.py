@@ -177,3 +177,38 @@ def test_the_global_layer_checks_its_parameters() -> None:
         GlobalLayerParams(review_interval=0.0)
     with pytest.raises(RuntimeError, match="expected reset"):
         GlobalLayer().update(np.zeros(2), np.ones(32), 0)
+
+
+def test_a_scan_looked_up_in_the_raster_by_the_caller_gives_the_same_map() -> None:
+    """``update(..., scan=(points, unexplained))`` from :meth:`LidarMapper.raster`, as the
+    batched guided adapter computes them, leaves the same evidence and returns the same as the
+    mapper's own lookup, on a real scenario with unknown obstacles."""
+    env = gym.make("IAPF-Nav-Dynamic-v0")
+    observation, info = env.reset(seed=4)
+    episode = EpisodeInfo.from_info(info)
+    spec = GridSpec.for_world(episode.world_size, 0.1)
+    mappers = [LidarMapper(OccupancyGrid(spec, episode.known_obstacles, episode.robot_radius),
+                           episode) for _ in range(2)]
+    rng = np.random.default_rng(0)
+    for _ in range(120):
+        position = episode.goal - observation[0:2].astype(np.float64) * episode.world_size
+        ranges = observation[4:].astype(np.float64) * episode.lidar_max_range
+        raster = mappers[1].raster()
+        assert raster is not None
+        scale, columns, rows, explained = raster
+        points = position[None, :] + ranges[:, None] * episode.beam_directions
+        scaled = (points * scale).astype(np.intp)
+        lookup = (np.minimum(np.maximum(scaled[:, 1], 0), rows - 1) * columns
+                  + np.minimum(np.maximum(scaled[:, 0], 0), columns - 1))
+        hits = ranges < episode.lidar_max_range * (1.0 - 1e-6)
+        own = mappers[0].update(position, ranges)
+        given = mappers[1].update(position, ranges, scan=(points, hits & ~explained[lookup]))
+        for a, b in zip(own, given, strict=True):
+            assert a.tobytes() == b.tobytes()
+        assert mappers[0].evidence.tobytes() == mappers[1].evidence.tobytes()
+        toward = observation[0:2] / max(float(np.hypot(*observation[0:2])), 1e-9)
+        observation, _, terminated, truncated, _ = env.step(toward + rng.normal(0, 0.2, 2))
+        if terminated or truncated:
+            break
+    assert mappers[0].grid.sensed_cells.size > 0
+    env.close()
