@@ -13,7 +13,16 @@ sight (the hit points lie on the near side of the body). One track may follow se
 neighbouring objects (a person at 2 m spans two or three beams about 0.4 m apart, which the
 ``join_distance`` cuts in two): consecutive objects whose facing returns lie within
 ``join_distance`` plus the beam spacing at their range are one measurement, and every object
-of it reports the track's estimate.
+of it reports the track's estimate. Two neighbouring walkers closer than ``join_distance``
+would make one such cluster, one track between them with a velocity wrong for both: since
+every obstacle is a disk, a cluster of four returns or more that no circle fits within
+``fit_tolerance`` is cut into bodies (at the place whose two sides fit circles best, a side of
+three returns preferring a person-sized circle), each its own measurement.
+
+Cost: only the unexplained beams are visited (a handful of the 32); the per-scan work is in
+plain Python floats over the few objects and tracks (a DenseCrowd scan has about 7 of each),
+where numpy's per-call overhead or a compiled kernel's call and the Python objects it must
+still build would cost about as much as the arithmetic.
 
 Tracks. Each track carries a constant-velocity Kalman filter of its centre (state ``(x, y,
 v_x, v_y)``, the two axes independent with one shared 2 x 2 covariance: process noise a white
@@ -154,20 +163,28 @@ class ObjectTracker:
         the beam spacing at the object's range.
     :param max_missed: scans a track coasts unseen before it is dropped.
     :param beam_spacing: angle between two beams [rad] (32 beams by default).
+    :param fit_tolerance: a cluster of four returns or more is one body only if a circle
+        (or a line) passes within this distance [m] of every return; otherwise it is cut
+        into bodies (:meth:`ObjectTracker._bodies`). The env's lidar is exact (a body's
+        returns lie on its circle to 1e-12 m, two walkers' 3 mm off at the least); with a
+        noisy lidar raise it above the range noise (about three standard deviations), or to
+        ``math.inf`` to cut nothing.
     """
 
     def __init__(self, dt: float, join_distance: float = 0.4, gate: float = 0.5,
                  blend: float = 0.5, max_speed: float = 2.5, body_radius: float = 0.3,
                  acceleration_std: float = 0.8, initial_speed_std: float = 1.0,
                  beam_share: float = 0.25, max_missed: int = 3,
-                 beam_spacing: float = 2.0 * math.pi / 32) -> None:
+                 beam_spacing: float = 2.0 * math.pi / 32, fit_tolerance: float = 0.002
+                 ) -> None:
         for name, value in (("dt", dt), ("join_distance", join_distance), ("gate", gate),
                             ("max_speed", max_speed), ("acceleration_std", acceleration_std),
                             ("initial_speed_std", initial_speed_std),
                             ("beam_spacing", beam_spacing)):
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name}: expected a positive number, got {value}")
-        for name, value in (("body_radius", body_radius), ("beam_share", beam_share)):
+        for name, value in (("body_radius", body_radius), ("beam_share", beam_share),
+                            ("fit_tolerance", fit_tolerance)):
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name}: expected a number >= 0, got {value}")
         if not (0.0 < blend <= 1.0):
@@ -185,6 +202,7 @@ class ObjectTracker:
         self.beam_share = float(beam_share)
         self.max_missed = max_missed
         self.beam_spacing = float(beam_spacing)
+        self.fit_tolerance = float(fit_tolerance)
         self.objects: list[TrackedObject] = []
         self._tracks: list[_Track] = []
         self._position: np.ndarray | None = None
@@ -226,9 +244,10 @@ class ObjectTracker:
         else:
             xs = ys = distances = []
             groups = []
+        clusters = self._clusters(groups, xs, ys, distances, count)
+        groups, clusters = self._bodies(groups, clusters, xs, ys)
         # each object's nearest return
         nearest = [min(beams, key=distances.__getitem__) for beams in groups]
-        clusters = self._clusters(groups, xs, ys, distances, count)
         measurements: list[tuple[float, float, float]] = []
         body_radius, share = self.body_radius, self.beam_share * self.beam_spacing
         for cluster in clusters:
@@ -277,6 +296,84 @@ class ObjectTracker:
         if len(clusters) > 1 and close(len(groups) - 1, 0):
             clusters[0] = clusters.pop() + clusters[0]
         return clusters
+
+    def _bodies(self, groups: list[list[int]], clusters: list[list[int]], xs: list[float],
+                ys: list[float]) -> tuple[list[list[int]], list[list[int]]]:
+        """The clusters cut into bodies, and the objects cut where a body starts inside one.
+
+        Neighbouring walkers closer than ``join_distance`` make one run of returns (and runs
+        close enough make one cluster), which one track would follow with a velocity wrong
+        for both (the collisions of IAPF on Crowd). Every obstacle of the env is a disk, so
+        a cluster of four returns or more that no circle fits within ``fit_tolerance`` is
+        more than one body and is cut (:meth:`_cut`); a body of any size stays whole.
+        """
+        starts: set[int] = set()  # the beams that start a body inside a cluster
+        for cluster in clusters:
+            beams = (groups[cluster[0]] if len(cluster) == 1
+                     else [beam for index in cluster for beam in groups[index]])
+            if len(beams) >= 4:
+                self._cut(beams, xs, ys, starts)
+        if not starts:
+            return groups, clusters
+        pieces: list[list[int]] = []  # each group's objects after the cuts, in scan order
+        new_groups: list[list[int]] = []
+        for beams in groups:
+            begin, own = 0, []
+            for k in range(1, len(beams)):
+                if beams[k] in starts:
+                    own.append(len(new_groups))
+                    new_groups.append(beams[begin:k])
+                    begin = k
+            own.append(len(new_groups))
+            new_groups.append(beams[begin:])
+            pieces.append(own)
+        new_clusters: list[list[int]] = []
+        for cluster in clusters:
+            body: list[int] = []
+            for index in cluster:
+                for piece in pieces[index]:
+                    if body and new_groups[piece][0] in starts:
+                        new_clusters.append(body)
+                        body = []
+                    body.append(piece)
+            new_clusters.append(body)
+        return new_groups, new_clusters
+
+    def _cut(self, beams: list[int], xs: list[float], ys: list[float], starts: set[int]
+             ) -> None:
+        """Cut the returns ``beams`` (in scan order) into bodies, adding the first beam of
+        each body but the first to ``starts``. Where no circle fits them within
+        ``fit_tolerance`` they are cut in two at the place whose sides fit best: first the
+        sides' misfits beyond the tolerance (fewer than four returns always fit), then the
+        most returns in sides of four or more (on a circle checked), then the misfits plus,
+        for a side of three returns, how far the radius of the circle through them is from
+        ``body_radius`` (three returns of one person lie on a person-sized circle), then the
+        widest gap between the neighbouring returns; then each side in turn."""
+        if len(beams) < 4:
+            return
+        tolerance = self.fit_tolerance
+        if _circle_misfit(beams, xs, ys) <= tolerance:
+            return
+        best: tuple[float, int, float, float] | None = None
+        place = 1
+        for k in range(1, len(beams)):
+            left, right = beams[:k], beams[k:]
+            misfits = _circle_misfit(left, xs, ys), _circle_misfit(right, xs, ys)
+            excess = max(0.0, misfits[0] - tolerance) + max(0.0, misfits[1] - tolerance)
+            # three returns fit a circle always, but one of a person's size only if they
+            # are one person's
+            odd = sum(abs(_circumradius(side, xs, ys) - self.body_radius)
+                      for side in (left, right) if len(side) == 3)
+            # the returns on a circle checked (a side of four or more)
+            checked = sum(len(side) for side in (left, right) if len(side) >= 4)
+            a, b = beams[k - 1], beams[k]
+            key = (excess, -checked, misfits[0] + misfits[1] + odd,
+                   -((xs[a] - xs[b]) ** 2 + (ys[a] - ys[b]) ** 2))
+            if best is None or key < best:
+                best, place = key, k
+        starts.add(beams[place])
+        self._cut(beams[:place], xs, ys, starts)
+        self._cut(beams[place:], xs, ys, starts)
 
     def _groups(self, points: np.ndarray, unexplained: np.ndarray) -> list[list[int]]:
         """Runs of consecutive unexplained beams (cyclic) with close hit points."""
@@ -415,6 +512,49 @@ class ObjectTracker:
                     np.array((track.x, track.y)), track.identity)
         self._tracks = kept
         return current  # type: ignore[return-value]  (every group is in one cluster)
+
+
+def _circle_misfit(beams: list[int], xs: list[float], ys: list[float]) -> float:
+    """The largest distance [m] of the returns ``beams`` from the circle fitted to them
+    (Kasa's algebraic fit, about their mean: exact for returns on one circle), or from their
+    line where they are collinear; 0 for three returns or fewer (a circle passes through any
+    three)."""
+    count = len(beams)
+    if count < 4:
+        return 0.0
+    px = [xs[b] for b in beams]
+    py = [ys[b] for b in beams]
+    mx, my = sum(px) / count, sum(py) / count
+    u = [x - mx for x in px]
+    v = [y - my for y in py]
+    suu = sum([a * a for a in u])
+    svv = sum([b * b for b in v])
+    suv = sum([a * b for a, b in zip(u, v, strict=True)])
+    spread = suu + svv
+    det = suu * svv - suv * suv
+    if det <= 1e-12 * spread * spread:
+        # collinear: the distance from the principal axis
+        angle = 0.5 * math.atan2(2.0 * suv, suu - svv)
+        nx, ny = -math.sin(angle), math.cos(angle)
+        return max([abs(nx * a + ny * b) for a, b in zip(u, v, strict=True)])
+    squares = [a * a + b * b for a, b in zip(u, v, strict=True)]
+    su = sum([a * q for a, q in zip(u, squares, strict=True)])
+    sv = sum([b * q for b, q in zip(v, squares, strict=True)])
+    cx = (su * svv - sv * suv) / (2.0 * det)
+    cy = (sv * suu - su * suv) / (2.0 * det)
+    radius = math.sqrt(cx * cx + cy * cy + spread / count)
+    return max([abs(math.hypot(a - cx, b - cy) - radius) for a, b in zip(u, v, strict=True)])
+
+
+def _circumradius(beams: list[int], xs: list[float], ys: list[float]) -> float:
+    """The radius [m] of the circle through the three returns ``beams`` (infinite where they
+    are collinear)."""
+    a, b, c = beams
+    ab = math.hypot(xs[a] - xs[b], ys[a] - ys[b])
+    bc = math.hypot(xs[b] - xs[c], ys[b] - ys[c])
+    ca = math.hypot(xs[c] - xs[a], ys[c] - ys[a])
+    cross = abs((xs[b] - xs[a]) * (ys[c] - ys[a]) - (ys[b] - ys[a]) * (xs[c] - xs[a]))
+    return math.inf if cross <= 1e-12 else ab * bc * ca / (2.0 * cross)
 
 
 def return_motion(objects: list[TrackedObject], count: int, confirmed: np.ndarray | None,

@@ -168,7 +168,8 @@ def test_objects_are_the_runs_of_a_sweep_over_every_beam() -> None:
     rng = np.random.default_rng(7)
     angles = np.linspace(0.0, 2.0 * math.pi, 32, endpoint=False)
     ring = np.column_stack((np.cos(angles), np.sin(angles)))
-    tracker = ObjectTracker(0.1, join_distance=0.4)
+    # (no body is cut: the runs of these noisy rings fit no circle)
+    tracker = ObjectTracker(0.1, join_distance=0.4, fit_tolerance=1.0)
     for trial in range(400):
         share = (0.1, 0.5, 0.9, 1.0)[trial % 4]
         unexplained = rng.random(32) < share
@@ -180,3 +181,77 @@ def test_objects_are_the_runs_of_a_sweep_over_every_beam() -> None:
         assert tracker._groups(points, unexplained) == expected
         objects = tracker.update(np.zeros(2), points, np.hypot(*points.T), unexplained)
         assert [obj.beams for obj in objects] == expected
+
+
+def _disk_scan(centres: np.ndarray, radius: float, count: int = 32, max_range: float = 5.0
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The exact scan of disks of ``radius`` at ``centres`` (K, 2) from the origin:
+    hit points, ranges, and which beams hit a disk (the returns the known map does not
+    explain), as the env's lidar sees them."""
+    angles = np.linspace(0.0, 2.0 * math.pi, count, endpoint=False)
+    directions = np.column_stack((np.cos(angles), np.sin(angles)))
+    ranges = np.full(count, max_range)
+    for centre in centres:
+        b = directions @ centre
+        disc = b * b - (centre @ centre - radius * radius)
+        hit = (disc >= 0.0) & (b > 0.0)
+        near = np.where(hit, b - np.sqrt(np.where(hit, disc, 0.0)), max_range)
+        ranges = np.minimum(ranges, near)
+    return ranges[:, None] * directions, ranges, ranges < max_range
+
+
+@pytest.mark.parametrize("gap", [0.1, 0.2, 0.3])
+def test_two_walkers_side_by_side_are_two_tracks(gap: float) -> None:
+    """Two walkers of radius 0.3 m whose surfaces are ``gap`` apart (less than the 0.4 m
+    join: their returns make one run) walk side by side across the line of sight 1 m away:
+    each keeps its own track, centred on it, never one track over both (the merge that
+    cost IAPF collisions on Crowd)."""
+    tracker = ObjectTracker(0.1)
+    velocity = np.array((0.0, 0.6))
+    spread = 2.0 * 0.3 + gap
+    for step in range(15):
+        centres = np.array(((1.0, -0.5 * spread), (1.0, 0.5 * spread))) + 0.1 * step * velocity
+        points, ranges, unexplained = _disk_scan(centres, 0.3)
+        objects = tracker.update(np.zeros(2), points, ranges, unexplained)
+        owners: dict[int, set[int]] = {}
+        for obj in objects:
+            for beam in obj.beams:
+                walker = int(np.argmin(np.hypot(*(centres - points[beam]).T)))
+                owners.setdefault(obj.track_id, set()).add(walker)
+        assert all(len(walkers) == 1 for walkers in owners.values()), (step, owners)
+        assert len(owners) == 2, (step, owners)
+        for obj in objects:
+            walker = int(np.argmin(np.hypot(*(centres - obj.nearest).T)))
+            assert obj.center is not None
+            assert float(np.hypot(*(obj.center - centres[walker]))) < 0.15, (step, obj)
+            if step >= 10:
+                assert float(np.hypot(*(obj.velocity - velocity))) < 0.3, (step, obj)
+
+
+@pytest.mark.parametrize(("radius", "distance"), [(0.3, 0.5), (0.5, 0.9), (1.0, 1.5)])
+def test_one_disk_of_any_size_close_by_stays_one_body(radius: float, distance: float) -> None:
+    """A walker, a mover of the paper's radius, a large static obstacle: wide clusters of
+    many returns, all on one circle, so never cut."""
+    tracker = ObjectTracker(0.1)
+    for step in range(5):
+        centre = np.array((distance, 0.1 * step))
+        points, ranges, unexplained = _disk_scan(centre[None, :], radius)
+        assert int(unexplained.sum()) >= 4
+        objects = tracker.update(np.zeros(2), points, ranges, unexplained)
+        assert len({obj.track_id for obj in objects}) == 1
+        assert sorted(beam for obj in objects for beam in obj.beams) == sorted(
+            np.flatnonzero(unexplained).tolist())
+
+
+def test_a_cut_keeps_the_returns_one_circle_explains_together() -> None:
+    """Six returns on one disk and a seventh of another body next to the sixth, closer to
+    it than the fifth is: cutting before the sixth leaves two sides that fit (five on the
+    circle, two returns), but the cut before the seventh keeps all six on their circle."""
+    angles = np.radians([-150.0, -125.0, -105.0, -90.0, -75.0, -35.0])
+    xs = (0.3 * np.cos(angles)).tolist() + [0.3 * math.cos(angles[-1]) + 0.12]
+    ys = (1.0 + 0.3 * np.sin(angles)).tolist() + [1.0 + 0.3 * math.sin(angles[-1]) + 0.05]
+    gaps = np.hypot(np.diff(xs), np.diff(ys))
+    assert gaps[-1] < gaps[-2]  # the straggler is nearer than the disk's own neighbour
+    starts: set[int] = set()
+    ObjectTracker(0.1)._cut(list(range(7)), xs, ys, starts)
+    assert starts == {6}
