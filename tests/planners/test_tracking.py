@@ -248,8 +248,8 @@ def test_a_cut_keeps_the_returns_one_circle_explains_together() -> None:
     it than the fifth is: cutting before the sixth leaves two sides that fit (five on the
     circle, two returns), but the cut before the seventh keeps all six on their circle."""
     angles = np.radians([-150.0, -125.0, -105.0, -90.0, -75.0, -35.0])
-    xs = (0.3 * np.cos(angles)).tolist() + [0.3 * math.cos(angles[-1]) + 0.12]
-    ys = (1.0 + 0.3 * np.sin(angles)).tolist() + [1.0 + 0.3 * math.sin(angles[-1]) + 0.05]
+    xs = [*(0.3 * np.cos(angles)).tolist(), 0.3 * math.cos(angles[-1]) + 0.12]
+    ys = [*(1.0 + 0.3 * np.sin(angles)).tolist(), 1.0 + 0.3 * math.sin(angles[-1]) + 0.05]
     gaps = np.hypot(np.diff(xs), np.diff(ys))
     assert gaps[-1] < gaps[-2]  # the straggler is nearer than the disk's own neighbour
     starts: set[int] = set()
