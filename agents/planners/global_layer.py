@@ -174,7 +174,11 @@ class GlobalLayer:
         self.status = "idle"
         self.failure_reason: str | None = None
         self.stalls = 0
-        self._history = np.empty((0, 2))
+        # the last positions (stall detection), x and y in a ring as plain floats: two numpy
+        # rows read and written per step cost more than the rest of the check
+        self._history_x: list[float] = []
+        self._history_y: list[float] = []
+        self._goal = (0.0, 0.0)
         self._blocked_pending = False
         self._last_plan_step = 0
         self._failures = 0
@@ -198,7 +202,9 @@ class GlobalLayer:
         self.status = "running"
         self.failure_reason = None
         window = max(2, round(p.stall_window / episode.dt))
-        self._history = np.tile(episode.start, (window, 1))
+        self._history_x = [float(episode.start[0])] * window
+        self._history_y = [float(episode.start[1])] * window
+        self._goal = (float(episode.goal[0]), float(episode.goal[1]))
         self.stalls = 0
         self._failures = 0
         self._last_plan_step = 0
@@ -322,12 +328,13 @@ class GlobalLayer:
 
         # local-minimum stall: little displacement over the window
         x, y = float(position[0]), float(position[1])
-        history = self._history
-        slot = step % len(history)
-        ago_x, ago_y = history[slot]  # the position len(history) steps back
-        history[slot] = (x, y)
-        goal_x, goal_y = float(episode.goal[0]), float(episode.goal[1])
-        if (steps_since_plan >= len(history)
+        history_x, history_y = self._history_x, self._history_y
+        window = len(history_x)
+        slot = step % window
+        ago_x, ago_y = history_x[slot], history_y[slot]  # the position window steps back
+        history_x[slot], history_y[slot] = x, y
+        goal_x, goal_y = self._goal
+        if (steps_since_plan >= window
                 and math.hypot(goal_x - x, goal_y - y) > episode.goal_tolerance
                 and math.hypot(x - ago_x, y - ago_y) < p.stall_distance):
             self.stalls += 1

@@ -311,8 +311,33 @@ class Guide:
         self.layer = GlobalLayer(self.params)
         self.episode: EpisodeInfo | None = None
         self.last: GlobalStep | None = None
-        self.perception: Perception | None = None
+        self._perception: Perception | None = None
+        self._parts: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
         self._step = 0
+
+    @property
+    def perception(self) -> Perception | None:
+        """The latest observation decoded (``None`` before the first features)."""
+        if self._parts is not None:
+            self._perception = Perception(*self._parts)
+            self._parts = None
+        return self._perception
+
+    @perception.setter
+    def perception(self, value: Perception | None) -> None:
+        self._perception = value
+        self._parts = None
+
+    def advanced(self, step: GlobalStep, position: np.ndarray, velocity: np.ndarray,
+                 ranges: np.ndarray, directions: np.ndarray) -> None:
+        """Record a layer step made for this guide by a batched caller
+        (:class:`agents.rl.guided_vec.VecGuidedObservation`), as :meth:`features` does: the
+        step count, the layer's step, and the decoded observation (its
+        :class:`agents.planners.policy.Perception` built when read)."""
+        self._step += 1
+        self.last = step
+        self._perception = None
+        self._parts = (position, velocity, ranges, directions)
 
     def reset(self, info: Mapping[str, Any]) -> None:
         """Start an episode from the reset ``info`` (plans from the start)."""

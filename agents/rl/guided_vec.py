@@ -31,7 +31,6 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
 from agents.planners.global_layer import GlobalLayerParams
-from agents.planners.policy import Perception
 from agents.planners.safety import SafetyShield, ShieldParams
 from agents.rl.guided import (
     GUIDE_CLIP,
@@ -141,6 +140,8 @@ class VecGuidedObservation(VecEnvWrapper):
         self._raster_rows = np.ones(n, dtype=np.intp)
         self._rasters: list[np.ndarray | None] = [None] * n
         self._segments = PathSegments(n)
+        # (positions, ranges) of every env's latest observation, from the batched features
+        self._scans: tuple[np.ndarray, np.ndarray] | None = None
 
     def _start(self, index: int) -> None:
         guide = self.guides[index]
@@ -193,7 +194,8 @@ class VecGuidedObservation(VecEnvWrapper):
                 index = int(np.flatnonzero(~np.isfinite(commands).all(axis=1))[0])
                 raise ValueError(f"actions[{index}]: expected 2 finite numbers, got "
                                  f"{commands[index].tolist()}")
-            actions = (self._batched_actions(commands) if self._batchable()
+            actions = (self._batched_actions(commands)
+                       if self._batchable() and self._scans is not None
                        else self._actions(commands))
         self.venv.step_async(actions)
 
@@ -230,13 +232,18 @@ class VecGuidedObservation(VecEnvWrapper):
         over = speed > max_speed
         command[over] *= (max_speed[over] / speed[over])[:, None]
         filtered = np.empty_like(command)
+        scans = self._scans
+        if scans is None:
+            raise RuntimeError("shielded_action: expected the guide's features of an "
+                               "observation first, got none")
+        positions, ranges = scans
         for index, (guide, shield) in enumerate(zip(self.guides, self.shields, strict=True)):
-            step, perception = guide.last, guide.perception
-            if step is None or perception is None:
+            step = guide.last
+            if step is None:
                 raise RuntimeError("shielded_action: expected the guide's features of an "
                                    "observation first, got none")
-            filtered[index] = shield.apply(perception.position, command[index], step,
-                                           perception.ranges)
+            filtered[index] = shield.apply(positions[index], command[index], step,
+                                           ranges[index])
         return np.clip(filtered / max_speed[:, None], -1.0, 1.0).astype(np.float32)
 
     def step_wait(self) -> VecEnvStepReturn:
@@ -264,6 +271,7 @@ class VecGuidedObservation(VecEnvWrapper):
                     and bool(np.all(self._size == obs.shape[1])) and np.isfinite(obs).all()):
                 return self._batched_features(obs)
         # the reference (and the per-env errors for a wrong shape or a non-finite entry)
+        self._scans = None
         features = np.empty((self.num_envs, GUIDE_SIZE), dtype=np.float32)
         for index in range(self.num_envs):
             features[index] = self.guides[index].features(observations[index])
@@ -275,6 +283,7 @@ class VecGuidedObservation(VecEnvWrapper):
         positions = self._goal - obs[:, 0:2] * self._world
         velocities = obs[:, 2:4] * self._max_speed[:, None]
         ranges = obs[:, 4:] * self._range[:, None]
+        self._scans = (positions, ranges)  # what the shields read (batched_actions)
         # the lidar mappers' first step (LidarMapper.update): hit points, raster lookups
         directions = self._directions
         if directions is None or directions.shape[1] != ranges.shape[1]:
@@ -298,15 +307,11 @@ class VecGuidedObservation(VecEnvWrapper):
                 raise RuntimeError("features: expected reset(info) after env.reset, got no "
                                    "episode")
             position, scan = positions[index], ranges[index]
-            perception = Perception(position, velocities[index], scan,
-                                    episode.beam_directions)
             raster = self._rasters[index]
             step = guide.layer.update(
                 position, scan, guide._step, scan=None if raster is None else (
                     points[index], hits[index] & ~raster[lookup[index]]))
-            guide._step += 1
-            guide.last = step
-            guide.perception = perception
+            guide.advanced(step, position, velocities[index], scan, episode.beam_directions)
             path = guide.layer.path
             if step.target is None or path is None or len(path) == 0:
                 continue

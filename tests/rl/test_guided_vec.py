@@ -56,6 +56,10 @@ def test_batched_adapter_equals_the_per_env_loop_bit_for_bit(
     for a, b in zip(_adapter(batched).guides, _adapter(reference).guides, strict=True):
         assert a._step == b._step
         assert len(a.layer.plans) == len(b.layer.plans)
+        assert a.perception is not None and b.perception is not None  # built when read
+        for name in ("position", "velocity", "ranges", "beam_directions"):
+            assert (getattr(a.perception, name).tobytes()
+                    == getattr(b.perception, name).tobytes())
         replans += len(a.layer.replans)
     assert replans >= 1
     assert ended >= 4 or config.shield  # the shield keeps random actions from colliding
