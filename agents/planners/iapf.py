@@ -98,6 +98,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.planners.apf import MIN_CLEARANCE, speed_mapping
+from agents.planners.free_space import FreeSpaceMemory
 from agents.planners.global_layer import GlobalLayerParams, GlobalStep, LayeredPolicy
 from agents.planners.occupancy import DEFAULT_RESOLUTION, CostModel
 from agents.planners.policy import EpisodeInfo, Perception
@@ -107,8 +108,10 @@ from agents.planners.unicycle import (
     DriveLimits,
     arc_rollout,
     guard_scan,
-    velocity_window,
+    wrap_angle,
 )
+
+SEEN_MOVING_SCANS = 2  # scans of free-space evidence after which a track is a mover
 
 
 @dataclass(frozen=True)
@@ -125,6 +128,8 @@ class PredictionParams:
     :param direction_samples: candidate directions.
     :param uncertainty: the margin grows by this many velocity standard deviations of the
         track times half the horizon.
+    :param depth_weight: differential drive: weight of how deep a manoeuvre goes into a
+        mover's grown disk over the horizon [1/m] (:func:`avoid_predicted_drive`).
     """
 
     horizon: float = 2.0  # [s]
@@ -134,9 +139,11 @@ class PredictionParams:
     speed_samples: int = 5
     direction_samples: int = 24
     uncertainty: float = 0.5
+    depth_weight: float = 10.0  # [1/m]: 0.1 m deeper weighs a whole deviation
 
     def __post_init__(self) -> None:
-        for name in ("horizon", "drive_horizon", "ttc_weight", "margin", "uncertainty"):
+        for name in ("horizon", "drive_horizon", "ttc_weight", "margin", "uncertainty",
+                     "depth_weight"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
                     math.isfinite(value) and value >= 0.0):
@@ -641,68 +648,150 @@ def avoid_predicted(position: np.ndarray, command: np.ndarray, movers: list[Trac
     return candidates[int(np.argmin(cost))].copy()
 
 
+def manoeuvre_rollout(x: float, y: float, heading: float, speed: float, turn_rate: float,
+                      targets: np.ndarray, limits: DriveLimits, dt: float, count: int
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Each manoeuvre of ``targets`` (C, 2), a target speed [m/s] and a heading offset [rad]
+    from ``heading``, driven from the applied ``(speed, turn_rate)`` for ``count`` control steps
+    inside the limits: each step the turn rate moves by at most ``max_angular_accel * dt``
+    toward the fastest rate that still stops the turn at the target heading (``sqrt(2 alpha
+    |e|)``), and the speed by at most ``max_linear_accel * dt`` toward the target speed times
+    ``max(0, cos e)`` (a forward target waits for the turn: the unicycle controller's rule; a
+    reverse one does not). Returns the positions (C, count, 2) [m] after each step and the
+    first step's commands (C, 2), which lie in the one-step window (:func:`velocity_window`).
+
+    Unlike an arc held for the whole horizon (a circle back into the mover's way for any
+    ``w != 0``), a manoeuvre turns away, straightens and speeds up, as an evasion does."""
+    reach_v = limits.max_linear_accel * dt
+    reach_w = limits.max_angular_accel * dt
+    alpha = limits.max_angular_accel
+    goal = heading + targets[:, 1]
+    target_v = targets[:, 0]
+    forward = target_v > 0.0
+    theta = np.full(len(targets), heading)
+    v = np.full(len(targets), speed)
+    w = np.full(len(targets), turn_rate)
+    px = np.full(len(targets), x)
+    py = np.full(len(targets), y)
+    out = np.empty((len(targets), count, 2))
+    first = np.empty((len(targets), 2))
+    for index in range(count):
+        error = goal - theta
+        bound = np.minimum(np.sqrt(2.0 * alpha * np.abs(error)), limits.max_turn_rate)
+        wish = np.clip(3.0 * error, -bound, bound)
+        w = np.clip(np.clip(wish, w - reach_w, w + reach_w), -limits.max_turn_rate,
+                    limits.max_turn_rate)
+        want = np.where(forward, target_v * np.maximum(np.cos(error), 0.0), target_v)
+        v = np.clip(np.clip(want, v - reach_v, v + reach_v), -limits.max_reverse_speed,
+                    limits.max_forward_speed)
+        if index == 0:
+            first[:, 0], first[:, 1] = v, w
+        mid = theta + 0.5 * w * dt
+        px = px + v * np.cos(mid) * dt
+        py = py + v * np.sin(mid) * dt
+        theta = theta + w * dt
+        out[:, index, 0], out[:, index, 1] = px, py
+    return out, first
+
+
+@functools.lru_cache(maxsize=8)
+def _manoeuvre_targets(speed_samples: int, heading_samples: int, forward: float,
+                       reverse: float) -> np.ndarray:
+    """(C, 2) target speed [m/s] x heading offset [rad]: speeds evenly over [-reverse,
+    forward] (zero among them), offsets evenly over (-pi, pi]."""
+    speeds = np.unique(np.concatenate((np.linspace(-reverse, forward, speed_samples), [0.0])))
+    offsets = math.pi - 2.0 * math.pi * np.arange(heading_samples) / heading_samples
+    grid = np.column_stack((np.repeat(speeds, len(offsets)), np.tile(offsets, len(speeds))))
+    grid.setflags(write=False)
+    return grid
+
+
 def avoid_predicted_drive(perception: Perception, drive: DriveCommand,
                           movers: list[TrackedObject], obstacles: np.ndarray,
                           world_size: np.ndarray, robot_radius: float, limits: DriveLimits,
                           dt: float, params: PredictionParams,
-                          samples: tuple[int, int] = (7, 9)) -> DriveCommand:
+                          desired: np.ndarray | None = None,
+                          samples: tuple[int, int] = (6, 16)) -> DriveCommand:
     """The differential-drive form of :func:`avoid_predicted`: ``drive``, or, when its arc
     (the command held, :func:`agents.planners.unicycle.arc_rollout`) meets a mover's
-    predicted disk within the horizon, the ``(v, w)`` of the dynamic window (forward and
-    reverse: the robot cannot step aside, so it turns, brakes or backs off) that minimises
-    ``|v - v_d| / v_max + |w - w_d| / w_max + w / ttc``, among the arcs that keep clear of the
-    static ``obstacles`` (K, 3) (returns as radius 0, known circles) and the walls for
-    ``horizon / 2``. The (v, w) guard checks the result after.
+    predicted disk within the horizon, the first step of the manoeuvre
+    (:func:`manoeuvre_rollout`: a target speed, forward or reverse, and a heading to turn
+    to, reached inside the acceleration limits) that minimises ``|v* - v_d| / v_max + |e* -
+    e_d| / pi + w / ttc`` (``v_d``, ``e_d``: the speed and the heading offset of the
+    ``desired`` world velocity [m/s], or of ``drive`` without it) plus ``depth_weight`` times
+    how deep it goes into a mover's grown disk and how far inside the margin it comes to the
+    static ``obstacles`` (K, 3) (returns as radius 0, known circles) and the walls over
+    ``horizon / 2``, among the manoeuvres that do not touch those in that time. The robot
+    cannot step aside: it turns away and drives off, brakes, waits or backs off. The (v, w)
+    guard checks the result after.
 
-    :param samples: grid of the window, speeds x turn rates.
+    :param samples: target speeds x heading offsets.
     """
     centers, velocities, radii, spread = mover_disks(perception.position, movers)
     horizon = params.drive_horizon
     x, y = float(perception.position[0]), float(perception.position[1])
+    heading = float(perception.heading)
     count = max(2, round(horizon / dt))
     times = dt * np.arange(1, count + 1)
     grown = robot_radius + radii + params.margin + params.uncertainty * spread * 0.5 \
         * horizon
 
-    def first_contact(paths: np.ndarray) -> np.ndarray:
-        """(C,) time of the first sample within a mover's grown disk (inf: none)."""
+    def first_contact(paths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(C,) time of the first sample within a mover's grown disk (inf: none), and (C,)
+        the deepest the path goes into one over the horizon [m] (0: never inside)."""
         future = centers[None, :, :] + times[:, None, None] * velocities[None, :, :]  # H,M,2
         dx = paths[:, :, None, 0] - future[None, :, :, 0]
         dy = paths[:, :, None, 1] - future[None, :, :, 1]
-        inside = (dx * dx + dy * dy < (grown * grown)[None, None, :]).any(axis=2)
-        return np.where(inside.any(axis=1), times[np.argmax(inside, axis=1)], math.inf)
+        depth = (grown[None, None, :] - np.sqrt(dx * dx + dy * dy)).max(axis=2)  # C, H
+        inside = depth > 0.0
+        return (np.where(inside.any(axis=1), times[np.argmax(inside, axis=1)], math.inf),
+                np.maximum(depth.max(axis=1), 0.0))
 
     asked = np.array([[drive.speed, drive.turn_rate]])
-    paths, _ = arc_rollout(x, y, perception.heading, asked, times)
-    if float(first_contact(paths)[0]) >= horizon:
+    paths, _ = arc_rollout(x, y, heading, asked, times)
+    if float(first_contact(paths)[0][0]) >= horizon:
         return drive
-    v_low, v_high, w_low, w_high = velocity_window(perception.speed, perception.turn_rate,
-                                                   limits, dt)
-    speeds = np.linspace(v_low, v_high, samples[0])
-    turns = np.linspace(w_low, w_high, samples[1])
-    grid = np.column_stack((np.repeat(speeds, len(turns)), np.tile(turns, len(speeds))))
-    candidates = np.concatenate((asked, grid))
-    paths, _ = arc_rollout(x, y, perception.heading, candidates, times)
-    ttc = first_contact(paths)
-    penalty = np.where(ttc >= horizon, 0.0, params.ttc_weight / np.maximum(ttc, 1e-3))
-    cost = (np.abs(candidates[:, 0] - drive.speed) / limits.max_forward_speed
-            + np.abs(candidates[:, 1] - drive.turn_rate) / limits.max_turn_rate + penalty)
+    if desired is not None and math.hypot(float(desired[0]), float(desired[1])) > 1e-9:
+        want_v = min(math.hypot(float(desired[0]), float(desired[1])),
+                     limits.max_forward_speed)
+        want_e = wrap_angle(math.atan2(float(desired[1]), float(desired[0])) - heading)
+    else:
+        want_v, want_e = float(drive.speed), 0.0
+    targets = np.concatenate((
+        np.array([[want_v, want_e]]),
+        _manoeuvre_targets(samples[0], samples[1], limits.max_forward_speed,
+                           limits.max_reverse_speed)))
+    paths, candidates = manoeuvre_rollout(x, y, heading, float(perception.speed),
+                                          float(perception.turn_rate), targets, limits, dt,
+                                          count)
+    ttc, depth = first_contact(paths)
+    # a robot already inside a grown disk meets it at once on every manoeuvre: the depth it
+    # goes to tells those that leave from those that stay
+    penalty = np.where(ttc >= horizon, 0.0, params.ttc_weight / np.maximum(ttc, 1e-3)) \
+        + params.depth_weight * depth
+    offset = np.abs((targets[:, 1] - want_e + math.pi) % (2.0 * math.pi) - math.pi)
+    cost = (np.abs(targets[:, 0] - want_v) / limits.max_forward_speed + offset / math.pi
+            + penalty)
+    # the static world over the first half of the horizon: a manoeuvre that touches it is
+    # out while any does not; one that comes closer than the margin (or than the robot is
+    # now, if nearer) pays for the shortfall, as heavily as for going as deep into a mover
     early = paths[:, : max(1, count // 2)]
-    clear = np.full(len(candidates), True)
+    width, height = float(world_size[0]), float(world_size[1])
+    gap = np.minimum(np.minimum(early[..., 0], width - early[..., 0]),
+                     np.minimum(early[..., 1], height - early[..., 1])).min(axis=1) \
+        - robot_radius
+    now = min(x, width - x, y, height - y) - robot_radius
     if len(obstacles):
         dx = early[:, :, None, 0] - obstacles[None, None, :, 0]
         dy = early[:, :, None, 1] - obstacles[None, None, :, 1]
         gaps = np.sqrt(dx * dx + dy * dy) - obstacles[None, None, :, 2] - robot_radius
-        now = float((np.hypot(obstacles[:, 0] - x, obstacles[:, 1] - y) - obstacles[:, 2]
-                     - robot_radius).min())
-        clear &= gaps.min(axis=(1, 2)) >= min(params.margin, now) - 1e-9
-    width, height = float(world_size[0]), float(world_size[1])
-    walls = np.minimum(np.minimum(early[..., 0], width - early[..., 0]),
-                       np.minimum(early[..., 1], height - early[..., 1])) - robot_radius
-    clear &= walls.min(axis=1) >= min(params.margin, min(x, width - x, y, height - y)
-                                      - robot_radius) - 1e-9
-    if clear.any():
-        cost = np.where(clear, cost, math.inf)
+        gap = np.minimum(gap, gaps.min(axis=(1, 2)))
+        now = min(now, float((np.hypot(obstacles[:, 0] - x, obstacles[:, 1] - y)
+                              - obstacles[:, 2] - robot_radius).min()))
+    cost = cost + params.depth_weight * np.maximum(min(params.margin, now) - gap, 0.0)
+    touching = gap <= 0.0
+    if not touching.all():
+        cost = np.where(touching, math.inf, cost)
     index = int(np.argmin(cost))
     return DriveCommand(float(candidates[index, 0]), float(candidates[index, 1]))
 
@@ -753,6 +842,7 @@ class IAPFPolicy(LayeredPolicy):
         self.tracker: ObjectTracker | None = None
         self._known = np.empty((0, 3))
         self._scan_points = np.empty((0, 2))
+        self._confirmed_now: np.ndarray | None = None
         self._ranges = np.empty(0)
         self._directions = np.empty((0, 2))
         self._step_share = 1.0
@@ -760,6 +850,14 @@ class IAPFPolicy(LayeredPolicy):
     def _on_reset(self, episode: EpisodeInfo) -> None:
         self._attraction_point = None
         self.tracker = ObjectTracker(episode.dt)
+        angles = np.asarray(episode.lidar_angles, dtype=np.float64)
+        count = len(angles)
+        evenly = count >= 8 and bool(np.allclose(
+            np.diff(np.unwrap(angles)), 2.0 * math.pi / count, atol=1e-9))
+        # the diff robot's free-space evidence of slow movers (needs a full, even scan)
+        self._free_space = (FreeSpaceMemory() if episode.is_diff and evenly
+                            and self.params.prediction is not None else None)
+        self._moving_tracks: dict[int, int] = {}
         self._known = episode.known_obstacles
         # the static repulsions move the robot by at most this share of its clearance per step
         self._step_share = self.params.repulsion_step_share / episode.dt
@@ -784,6 +882,7 @@ class IAPFPolicy(LayeredPolicy):
         objects = tracker.update(perception.position, step.points, perception.ranges,
                                  step.unexplained)
         self._scan_points = step.points
+        self._confirmed_now = None  # this scan's confirmed returns, read once (_confirmed)
         self._ranges = perception.ranges
         self._directions = perception.beam_directions
         self._attraction_point = step.target
@@ -807,15 +906,60 @@ class IAPFPolicy(LayeredPolicy):
             movers = predicted + [obj for obj in objects
                                   if self.is_mover(obj) and all(obj is not other
                                                                 for other in predicted)]
+            movers += self._seen_moving(perception, step.points, step.unexplained, objects,
+                                        movers)
             if movers:
                 drive = avoid_predicted_drive(
                     perception, drive, movers, self._static_circles(perception, step, movers),
                     episode.world_size, episode.robot_radius, episode.drive_limits,
-                    episode.dt, p.prediction)
+                    episode.dt, p.prediction, desired=command)
         grid = self.grid
-        return guard_drive(episode, perception, drive, step.points, self._may_move(step),
+        may_move = self._may_move(step)
+        if self._moving_tracks:
+            may_move = may_move.copy()
+            for obj in objects:
+                if self._moving_tracks.get(obj.track_id, 0) >= SEEN_MOVING_SCANS:
+                    may_move[obj.beams] = True
+        return guard_drive(episode, perception, drive, step.points, may_move,
                            self.params.safety_clearance, self.params.guard_obstacle_speed,
                            None if grid is None else grid.sensed_points)
+
+    def _seen_moving(self, perception: Perception, points: np.ndarray,
+                     unexplained: np.ndarray, objects: list[TrackedObject],
+                     movers: list[TrackedObject]) -> list[TrackedObject]:
+        """The tracked objects not among ``movers`` that free space shows to move
+        (:mod:`agents.planners.free_space`): a return where both beams around its bearing in
+        one of the last scans went on well past it, in ``SEEN_MOVING_SCANS`` scans of the
+        track (then for the track's life). A mover slower than the tracker can tell from a
+        static surface sliding past a driving robot, on cells the map confirms because it
+        moves a few centimetres a scan, is this, and a static surface never: so the diff
+        robot, which cannot step aside at the last moment, predicts it too. The scan is kept
+        after (a scan is no evidence about itself), if it has a return the known map does not
+        explain: a scan of the known map alone is skipped (no cost on a known map), which
+        leaves the test sound, as a static surface is seen through by no scan, however
+        old."""
+        memory = self._free_space
+        if memory is None or not unexplained.any():
+            return []
+        ask = [obj for obj in objects
+               if obj.age >= 2 and obj.track_id >= 0 and obj.distance <= memory.reach
+               and self._moving_tracks.get(obj.track_id, 0) < SEEN_MOVING_SCANS
+               and all(obj is not other for other in movers)]
+        if ask and len(memory):
+            seen = memory.seen_through(np.concatenate([points[obj.beams] for obj in ask]))
+            start = 0
+            for obj in ask:
+                end = start + len(obj.beams)
+                if seen[start:end].any():
+                    self._moving_tracks[obj.track_id] = \
+                        self._moving_tracks.get(obj.track_id, 0) + 1
+                start = end
+        first = perception.beam_directions[0]
+        memory.push(perception.position, math.atan2(float(first[1]), float(first[0])),
+                    perception.ranges)
+        return [obj for obj in objects
+                if self._moving_tracks.get(obj.track_id, 0) >= SEEN_MOVING_SCANS
+                and all(obj is not other for other in movers)]
 
     def _static_circles(self, perception: Perception, step: GlobalStep,
                         movers: list[TrackedObject]) -> np.ndarray:
@@ -833,11 +977,22 @@ class IAPFPolicy(LayeredPolicy):
     def _may_move(self, step: GlobalStep) -> np.ndarray:
         """The unexplained returns not on a confirmed cell: those that may be a mover's (a
         static obstacle's surface is confirmed within two scans, see :meth:`_fresh`)."""
-        mapper = self.mapper
-        if mapper is None or not step.unexplained.any():
+        if self.mapper is None or not step.unexplained.any():
             return step.unexplained
-        cells = mapper.grid.spec.flat_of_points(step.points)
-        return step.unexplained & ~mapper.confirmed(cells)
+        return step.unexplained & ~self._confirmed(step.points)
+
+    def _confirmed(self, points: np.ndarray) -> np.ndarray:
+        """(n,) whether each of the scan's hit ``points`` lies on a confirmed cell of the
+        mapper (needs one); read once a step for this step's scan (the map does not change
+        during the local planner's step)."""
+        mapper = self.mapper
+        if mapper is None:
+            raise RuntimeError("_confirmed: expected a mapper, got none")
+        if points is self._scan_points:
+            if self._confirmed_now is None:
+                self._confirmed_now = mapper.confirmed(mapper.grid.spec.flat_of_points(points))
+            return self._confirmed_now
+        return mapper.confirmed(mapper.grid.spec.flat_of_points(points))
 
     def local_force(self, position: np.ndarray, target: np.ndarray | None,
                     objects: list[TrackedObject]) -> np.ndarray:
@@ -919,12 +1074,9 @@ class IAPFPolicy(LayeredPolicy):
         """Whether each object is *fresh*: fewer than half of its returns on confirmed cells
         (a mover's returns keep landing on new cells; a static obstacle's are confirmed within
         two scans). ``points``: the scan's hit points (this step's by default)."""
-        mapper = self.mapper
-        if mapper is None or not objects:
+        if self.mapper is None or not objects:
             return [False] * len(objects)
-        cells = mapper.grid.spec.flat_of_points(self._scan_points if points is None
-                                                else points)
-        confirmed = mapper.confirmed(cells).tolist()
+        confirmed = self._confirmed(self._scan_points if points is None else points).tolist()
         return [2 * sum(confirmed[beam] for beam in obj.beams) < len(obj.beams)
                 for obj in objects]
 
@@ -1004,9 +1156,8 @@ class IAPFPolicy(LayeredPolicy):
 
         :param points: (n, 2) the scan's hit points [m].
         """
-        mapper = self.mapper
-        if mapper is None or not objects:
+        if self.mapper is None or not objects:
             return []
-        confirmed = mapper.confirmed(mapper.grid.spec.flat_of_points(points))
+        confirmed = self._confirmed(points)
         p = self.params
         return predicted_movers(objects, confirmed, p.mover_speed, p.predicted_mover_speed)

@@ -1,0 +1,160 @@
+"""Free-space motion evidence (agents/planners/free_space.py) and what the diff robot's IAPF does
+with it: slow movers on confirmed cells are predicted, static surfaces never are."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import iapf_gym  # noqa: F401  (registers the envs)
+from agents.planners.free_space import FreeSpaceMemory
+from agents.planners.iapf import SEEN_MOVING_SCANS, IAPFPolicy, manoeuvre_rollout
+from agents.planners.unicycle import DriveLimits, velocity_window
+
+BEAMS = 32
+MAX_RANGE = 5.0
+
+
+def _scan(origin: np.ndarray, disks: list[tuple[float, float, float]]
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """Ranges (n,) and hit points (n, 2) of an ideal 32-beam lidar among ``disks``."""
+    angles = 2.0 * math.pi * np.arange(BEAMS) / BEAMS
+    directions = np.column_stack((np.cos(angles), np.sin(angles)))
+    ranges = np.full(BEAMS, MAX_RANGE)
+    for cx, cy, r in disks:
+        rel = np.array((cx, cy)) - origin
+        along = directions @ rel
+        miss = float(rel @ rel) - along ** 2
+        inside = (miss <= r * r) & (along > 0.0)
+        hit = along - np.sqrt(np.maximum(r * r - miss, 0.0))
+        ranges = np.where(inside & (hit < ranges), hit, ranges)
+    return ranges, origin[None, :] + ranges[:, None] * directions
+
+
+def _hits(ranges: np.ndarray, points: np.ndarray) -> np.ndarray:
+    return points[ranges < MAX_RANGE]
+
+
+@pytest.mark.parametrize("offset", [0.6, 1.0, 1.5, 2.2])
+def test_a_static_disk_passed_by_a_driving_robot_is_never_seen_through(offset: float) -> None:
+    memory = FreeSpaceMemory()
+    disks = [(6.0, 10.0 + offset, 0.35), (7.0, 10.0 - offset, 0.5)]
+    for step in range(60):  # 1 m/s past both disks, 0.1 s a scan
+        origin = np.array((3.0 + 0.1 * step, 10.0))
+        ranges, points = _scan(origin, disks)
+        hits = _hits(ranges, points)
+        assert not memory.seen_through(hits).any(), step
+        memory.push(origin, 0.0, ranges)
+
+
+def test_a_disk_walking_into_space_seen_empty_is_seen_through() -> None:
+    memory = FreeSpaceMemory()
+    origin = np.array((5.0, 10.0))  # the robot stands; a 0.3 m/s disk walks toward its side
+    flagged = []
+    for step in range(20):
+        disk = (6.5, 12.5 - 0.03 * step, 0.5)
+        ranges, points = _scan(origin, [disk])
+        flagged.append(bool(memory.seen_through(_hits(ranges, points)).any()))
+        memory.push(origin, 0.0, ranges)
+    assert not flagged[0]  # no earlier scan: no evidence
+    assert sum(flagged) >= SEEN_MOVING_SCANS  # enough to call it a mover
+
+
+def test_an_occluded_beam_is_no_evidence() -> None:
+    memory = FreeSpaceMemory()
+    origin = np.array((5.0, 10.0))
+    blocker = (6.0, 10.0, 0.5)
+    ranges, _ = _scan(origin, [blocker])
+    memory.push(origin, 0.0, ranges)
+    # a return behind the blocker, where the old beams ended short: not seen through
+    assert not memory.seen_through(np.array([[7.2, 10.0]])).any()
+    # one in the open, with both beams around it running to the maximum range: seen through
+    assert memory.seen_through(np.array([[5.0, 11.5]])).all()
+
+
+def test_only_the_last_scans_are_kept_and_bad_input_is_named() -> None:
+    memory = FreeSpaceMemory(scans=3)
+    for step in range(5):
+        memory.push(np.array((float(step), 0.0)), 0.0, np.full(BEAMS, MAX_RANGE))
+    assert len(memory) == 3
+    memory.reset()
+    assert len(memory) == 0 and not memory.seen_through(np.zeros((2, 2))).any()
+    with pytest.raises(ValueError, match="scans"):
+        FreeSpaceMemory(scans=0)
+    with pytest.raises(ValueError, match="beyond"):
+        FreeSpaceMemory(beyond=float("nan"))
+    memory.push(np.zeros(2), 0.0, np.full(BEAMS, MAX_RANGE))
+    with pytest.raises(ValueError, match="32 beams, got 16"):
+        memory.push(np.zeros(2), 0.0, np.full(16, MAX_RANGE))
+    assert len(memory) == 1  # the refused scan left nothing behind
+
+
+def test_manoeuvres_stay_in_the_window_and_the_limits_and_reach_their_heading() -> None:
+    limits = DriveLimits()
+    dt = 0.1
+    targets = np.array([[1.0, math.pi / 2], [1.0, -math.pi], [-0.3, 0.0], [0.0, 1.0],
+                        [0.5, 0.0]])
+    for speed, turn in ((0.0, 0.0), (0.9, -1.2), (-0.2, 0.5)):
+        paths, first = manoeuvre_rollout(2.0, 3.0, 0.4, speed, turn, targets, limits, dt, 40)
+        v_low, v_high, w_low, w_high = velocity_window(speed, turn, limits, dt)
+        assert np.all((first[:, 0] >= v_low - 1e-12) & (first[:, 0] <= v_high + 1e-12))
+        assert np.all((first[:, 1] >= w_low - 1e-12) & (first[:, 1] <= w_high + 1e-12))
+        steps = np.diff(np.concatenate((np.full((len(targets), 1, 2), (2.0, 3.0)), paths),
+                                       axis=1), axis=1)
+        assert np.hypot(steps[..., 0], steps[..., 1]).max() <= limits.max_forward_speed * dt \
+            + 1e-12
+    # from rest, a forward manoeuvre a quarter turn left ends heading (and going) that way
+    paths, _ = manoeuvre_rollout(0.0, 0.0, 0.0, 0.0, 0.0, targets[:1], limits, dt, 40)
+    last = paths[0, -1] - paths[0, -6]
+    assert math.atan2(last[1], last[0]) == pytest.approx(math.pi / 2, abs=0.05)
+    assert np.hypot(*last) == pytest.approx(5 * dt * limits.max_forward_speed, rel=0.02)
+
+
+def _slow_crosser(x: float, y: float, angle: float, speed: float) -> dict[str, object]:
+    return {"name": "slow-crosser", "size": [25.0, 20.0], "robot_radius": 0.2,
+            "start": [3.0, 10.0], "goal": [20.0, 10.0], "kinematics": "diff",
+            "obstacles": [{"center": [x, y], "radius": 0.5, "known": False,
+                           "velocity": [speed * math.cos(angle), speed * math.sin(angle)]}]}
+
+
+# a 0.5 m mover walking slowly and obliquely into the diff robot's way: its returns stay on
+# cells the map confirms, and the tracker cannot tell its speed from a static surface's; the
+# planner before the free-space evidence ran into 12 of 72 such crossers, these among them
+@pytest.mark.parametrize(("x", "y", "angle", "speed"), [
+    (8.0, 11.6, -1.25, 0.35), (9.0, 11.6, -1.57, 0.35), (9.0, 12.0, -2.36, 0.35),
+    (10.0, 11.2, -1.25, 0.25), (10.0, 11.6, -1.57, 0.35), (10.0, 12.0, -1.25, 0.35)])
+def test_the_diff_robot_gives_way_to_a_slow_oblique_mover(x: float, y: float, angle: float,
+                                                          speed: float) -> None:
+    env = gym.make("IAPF-Nav-Diff-v0")
+    observation, info = env.reset(seed=0, options={"scenario": _slow_crosser(x, y, angle,
+                                                                             speed)})
+    policy = IAPFPolicy()
+    policy.reset(info)
+    seen = False
+    for _ in range(600):
+        action, _ = policy.predict(observation, deterministic=True)
+        observation, _, terminated, truncated, info = env.step(action)
+        seen |= bool(policy._moving_tracks)
+        if terminated or truncated:
+            break
+    env.close()
+    assert info["is_success"] and not info["collision"]
+    assert seen  # the free-space evidence flagged the mover
+
+
+def test_static_unknown_goods_are_never_flagged_as_moving() -> None:
+    env = gym.make("IAPF-Nav-Unknown-Diff-v0")
+    for seed in range(3):
+        observation, info = env.reset(seed=seed)
+        policy = IAPFPolicy()
+        policy.reset(info)
+        for _ in range(400):
+            action, _ = policy.predict(observation, deterministic=True)
+            observation, _, terminated, truncated, info = env.step(action)
+            if terminated or truncated:
+                break
+        assert policy._moving_tracks == {}, seed
+    env.close()
