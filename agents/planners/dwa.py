@@ -587,7 +587,7 @@ class DWAPolicy(LayeredPolicy):
         if episode is None:
             raise RuntimeError("expected reset(info) before predict, got no episode")
         if self.tracker is None:
-            self.tracker = ObjectTracker(episode.dt)
+            self.tracker = ObjectTracker.for_lidar(episode.dt, episode.range_std)
         return self.tracker.update(perception.position, step.points, perception.ranges,
                                    step.unexplained)
 
@@ -606,7 +606,7 @@ class DWAPolicy(LayeredPolicy):
         hit = perception.ranges < episode.lidar_max_range * (1.0 - 1e-6)
         moving = hit & step.unexplained
         if self.tracker is None:
-            self.tracker = ObjectTracker(episode.dt)
+            self.tracker = ObjectTracker.for_lidar(episode.dt, episode.range_std)
         objects = self.tracker.update(perception.position, step.points, perception.ranges,
                                       step.unexplained)
         if moving.any():

@@ -849,7 +849,7 @@ class IAPFPolicy(LayeredPolicy):
 
     def _on_reset(self, episode: EpisodeInfo) -> None:
         self._attraction_point = None
-        self.tracker = ObjectTracker(episode.dt)
+        self.tracker = ObjectTracker.for_lidar(episode.dt, episode.range_std)
         angles = np.asarray(episode.lidar_angles, dtype=np.float64)
         count = len(angles)
         evenly = count >= 8 and bool(np.allclose(

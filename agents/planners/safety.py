@@ -91,7 +91,7 @@ class SafetyShield:
     def reset(self, episode: EpisodeInfo) -> None:
         """Start an episode (the tracker forgets every object)."""
         self.episode = episode
-        self.tracker = ObjectTracker(episode.dt)
+        self.tracker = ObjectTracker.for_lidar(episode.dt, episode.range_std)
 
     def apply(self, position: np.ndarray, command: np.ndarray, step: GlobalStep,
               ranges: np.ndarray, confirmed: np.ndarray | None = None) -> np.ndarray:

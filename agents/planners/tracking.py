@@ -183,10 +183,12 @@ class ObjectTracker:
                             ("beam_spacing", beam_spacing)):
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name}: expected a positive number, got {value}")
-        for name, value in (("body_radius", body_radius), ("beam_share", beam_share),
-                            ("fit_tolerance", fit_tolerance)):
+        for name, value in (("body_radius", body_radius), ("beam_share", beam_share)):
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name}: expected a number >= 0, got {value}")
+        if math.isnan(fit_tolerance) or fit_tolerance < 0.0:  # inf: cut nothing
+            raise ValueError(f"fit_tolerance: expected a number >= 0 (or inf), got "
+                             f"{fit_tolerance}")
         if not (0.0 < blend <= 1.0):
             raise ValueError(f"blend: expected a weight in (0, 1], got {blend}")
         if isinstance(max_missed, bool) or not isinstance(max_missed, int) or max_missed < 0:
@@ -207,6 +209,15 @@ class ObjectTracker:
         self._tracks: list[_Track] = []
         self._position: np.ndarray | None = None
         self._next_id = 0
+
+    @classmethod
+    def for_lidar(cls, dt: float, range_std: float = 0.0) -> ObjectTracker:
+        """The tracker for a lidar whose ranges have noise ``range_std`` [m] (0: exact):
+        ``fit_tolerance`` three standard deviations, and never under the exact lidar's
+        2 mm, so that noise does not cut one body into several."""
+        if not (math.isfinite(range_std) and range_std >= 0.0):
+            raise ValueError(f"range_std: expected a number >= 0 [m], got {range_std}")
+        return cls(dt, fit_tolerance=max(0.002, 3.0 * float(range_std)))
 
     def reset(self) -> None:
         """Forget every object (a new episode)."""

@@ -255,3 +255,29 @@ def test_a_cut_keeps_the_returns_one_circle_explains_together() -> None:
     starts: set[int] = set()
     ObjectTracker(0.1)._cut(list(range(7)), xs, ys, starts)
     assert starts == {6}
+
+
+def test_a_noisy_lidar_tracker_does_not_cut_one_body_into_several() -> None:
+    """Range noise of 2 cm breaks any circle fit at 2 mm: the exact lidar's tracker cuts one
+    large disk into pieces, the tracker for that lidar (3 sigma) keeps it whole."""
+    rng = np.random.default_rng(0)
+    exact, noisy = ObjectTracker(0.1), ObjectTracker.for_lidar(0.1, range_std=0.02)
+    assert noisy.fit_tolerance == pytest.approx(0.06) and exact.fit_tolerance == 0.002
+    assert ObjectTracker.for_lidar(0.1).fit_tolerance == 0.002  # exact: the default
+    cut = 0
+    for step in range(10):
+        points, ranges, unexplained = _disk_scan(np.array([[1.5, 0.05 * step]]), 1.0)
+        jitter = np.where(unexplained, rng.normal(0.0, 0.02, len(ranges)), 0.0)
+        directions = points / ranges[:, None]
+        ranges = ranges + jitter
+        points = ranges[:, None] * directions
+        kept = noisy.update(np.zeros(2), points, ranges, unexplained)
+        assert len({obj.track_id for obj in kept}) == 1, step
+        cut += len({obj.track_id for obj in exact.update(np.zeros(2), points, ranges,
+                                                         unexplained)}) > 1
+    assert cut > 0  # the control: noise does break the exact lidar's fit
+    with pytest.raises(ValueError, match="range_std"):
+        ObjectTracker.for_lidar(0.1, range_std=-1.0)
+    ObjectTracker(0.1, fit_tolerance=math.inf)  # inf: cut nothing, allowed
+    with pytest.raises(ValueError, match="fit_tolerance"):
+        ObjectTracker(0.1, fit_tolerance=math.nan)
