@@ -17,12 +17,18 @@ Local planner, every control step ``dt``, in the paper's terms:
 
   - ``V_s``, the possible velocities: ``|v| <= max_speed``.
   - ``V_d``, the dynamic window: the velocities reachable within one control step under the
-    acceleration limit ``a`` (a parameter, default 2 m/s^2, per axis as the paper bounds
-    ``v`` and ``omega`` separately): ``|v_i - v_i,0| <= a dt`` for ``i = x, y`` around the
-    measured velocity ``v_0`` (the observation's). The env's robot could change its velocity
-    at once; the planner does not rely on it. The window is sampled on a ``samples x samples``
-    grid (default 11 x 11, 0.04 m/s apart at the defaults), plus the braking command
-    ``v_0 - a dt v_0 / |v_0|`` (or 0), so that stopping is always a candidate.
+    acceleration limit ``a`` (per axis as the paper bounds ``v`` and ``omega`` separately):
+    ``|v_i - v_i,0| <= a dt`` for ``i = x, y`` around the measured velocity ``v_0`` (the
+    observation's). ``a`` is the robot's published limit when it has one (the env's
+    ``max_accel``, a Euclidean bound, divided by sqrt(2) so that the whole square is
+    reachable), else the parameter (default 6 m/s^2): the env's holonomic robot changes its
+    velocity at once, and the planner does not rely on it. The default was 2 m/s^2 until the
+    crowds (issue 21): a 0.2 m/s window could not get out of a 1 m/s mover's way (DenseCrowd
+    development seeds 0-39: 29 arrivals and 11 collisions at 2, 39 and 1 at 4, 40 and none
+    at 6; Crossing 31 / 9 -> 38 / 2; Maze 39 / 1 -> 40 / 0; paper, Trap, Unknown, Dynamic and
+    Crowd 40 / 0 at both). The window is sampled on a ``samples x samples`` grid (default 11 x
+    11, 0.12 m/s apart at the defaults), plus the braking command ``v_0 - a dt v_0 / |v_0|``
+    (or 0), so that stopping is always a candidate.
   - ``V_a``, the admissible velocities: those on whose trajectory the robot can stop before a
     hit. Each candidate is rolled out over the horizon (default 1.5 s) at the control step's
     times, a (candidates x horizon) array, against the current scan's lidar returns taken as
@@ -63,7 +69,8 @@ moving obstacle: the planner cannot tell which) is grown by ``obstacle_speed * t
 rollout's time ``t``, the farthest it could have come toward the robot if it moves at up to
 that speed; returns the known map explains stay points. IAPF treats the same returns apart
 too (a stronger, longer-reaching repulsion). 0.5 m/s is the fastest obstacle of the dynamic
-suite (its movers go 0.2 to 0.5 m/s). Measured on seeds 0-199: without it (``obstacle_speed =
+suite (its movers go 0.2 to 0.5 m/s). Measured on seeds 0-199 (with the window's old 2 m/s^2
+acceleration): without it (``obstacle_speed =
 0``) DWA collided with a crossing mover in 89 of 200 dynamic episodes, with it in 4, each a
 mover running into the robot after it had braked to a stop (the admissible velocities guarantee
 that the robot can stop, not that a moving obstacle will). Its price is on the unknown suite: 4
@@ -99,7 +106,8 @@ walkers into the robot (8 of 20).
 Defaults, and why (units in brackets): ``alpha = 1``, ``beta = 0.3``, ``gamma = 0.3`` weigh
 heading first, so that the robot follows the global path: turning 18 degrees off it costs as
 much (0.1) as a third of the full clearance bonus; ``clearance_cap = 1 m`` (an obstacle
-farther along the trajectory than the braking distance at full speed, 0.35 m, plus a margin
+farther along the trajectory than the braking distance at full speed, 0.18 m (0.35 m at the
+old 2 m/s^2), plus a margin
 needs no avoidance yet);
 ``hit_margin = 0.02 m`` is the global layer's lethal tolerance (``CostModel.lethal_tolerance``):
 the path and the local planner agree on what touching is, where a larger margin would refuse
@@ -119,7 +127,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -134,7 +142,7 @@ from agents.planners.unicycle import (
     velocity_window,
 )
 
-DEFAULT_ACCELERATION = 2.0  # a [m/s^2]
+DEFAULT_ACCELERATION = 6.0  # a [m/s^2] (issue 21; 2 before: the module docstring)
 DEFAULT_HORIZON = 1.5  # [s]
 
 
@@ -142,7 +150,8 @@ DEFAULT_HORIZON = 1.5  # [s]
 class DWAParams:
     """Parameters of the local planner (see the module docstring for units and reasons).
 
-    :param acceleration: a, the acceleration limit per axis [m/s^2].
+    :param acceleration: a, the acceleration limit per axis [m/s^2], when the robot publishes
+        none (``info["max_accel"]``: then that over sqrt(2)).
     :param horizon: rollout horizon [s].
     :param samples: grid points per axis of the dynamic window (odd, so ``v_0`` is one).
     :param heading_weight: alpha.
@@ -535,9 +544,13 @@ class DWAPolicy(LayeredPolicy):
         self.last_choice: DWAChoice | DWAUnicycleChoice | None = None
         self.tracker: ObjectTracker | None = None
         self.static_speed = 0.1  # [m/s]: a tracked object slower along the line is static
+        self.window_params = self.params
 
     def _on_reset(self, episode: EpisodeInfo) -> None:
         self.tracker = None
+        # the window from the robot's published limit when it has one (module docstring)
+        self.window_params = (self.params if episode.max_accel is None else replace(
+            self.params, acceleration=episode.max_accel / math.sqrt(2.0)))
         super()._on_reset(episode)
 
     def _local_command(self, perception: Perception, step: GlobalStep
@@ -547,15 +560,15 @@ class DWAPolicy(LayeredPolicy):
             raise RuntimeError("expected reset(info) before predict, got no episode")
         if episode.drive_limits is not None:
             return self._diff_command(perception, step)
+        params = self.window_params
         if step.target is None:  # no path: brake within the window
             self.last_choice = None
-            if self.params.predict_movers:
+            if params.predict_movers:
                 self._track(perception, step)
             return dynamic_window(perception.velocity, episode.max_speed,
-                                  self.params.acceleration, episode.dt, 3)[-1]
+                                  params.acceleration, episode.dt, 3)[-1]
         hit = perception.ranges < episode.lidar_max_range * (1.0 - 1e-6)
         moving = hit & step.unexplained
-        params = self.params
         if not params.predict_movers:
             choice = dwa_choose(perception.position, perception.velocity, step.target,
                                 step.points[hit & ~moving], step.points[moving],

@@ -122,6 +122,8 @@ class EpisodeInfo:
         holonomic.
     :param sensor: the lidar's noise model (``info["sensor_noise"]``,
         :class:`agents.planners.scan_filter.SensorModel`), ``None`` for exact sensing.
+    :param max_accel: the holonomic robot's acceleration limit [m/s^2] (``info["max_accel"]``,
+        the Euclidean change of the commanded velocity per second), ``None`` when it has none.
     """
 
     start: np.ndarray
@@ -138,6 +140,7 @@ class EpisodeInfo:
     kinematics: str = "holonomic"
     drive_limits: DriveLimits | None = None
     sensor: SensorModel | None = None
+    max_accel: float | None = None
 
     @classmethod
     def from_info(cls, info: Mapping[str, Any]) -> EpisodeInfo:
@@ -174,7 +177,9 @@ class EpisodeInfo:
                    dt=_positive(info, "dt"), goal_tolerance=_positive(info, "goal_tolerance"),
                    beam_directions=np.column_stack((np.cos(angles), np.sin(angles))),
                    kinematics=kinematics, drive_limits=limits,
-                   sensor=SensorModel.from_info(info))
+                   sensor=SensorModel.from_info(info),
+                   max_accel=(None if info.get("max_accel") is None
+                              else _positive(info, "max_accel")))
 
     @property
     def range_std(self) -> float:

@@ -56,6 +56,10 @@ def test_the_window_holds_what_one_step_can_reach_and_no_more(
     expected = np.zeros(2) if speed <= 0.2 else v0 * (1.0 - 0.2 / speed)
     assert np.allclose(brake, expected)
 
+#: the window of the unit tests below: their distances are worked out at 2 m/s^2 (the default
+#: until issue 21), which the logic they test does not depend on
+AT_2 = DWAParams(acceleration=2.0)
+
 
 def test_the_window_scales_with_the_acceleration_limit() -> None:
     narrow = dynamic_window(np.array([0.3, 0.0]), 1.0, 0.5, 0.1, 5)
@@ -65,9 +69,13 @@ def test_the_window_scales_with_the_acceleration_limit() -> None:
     assert np.all(np.hypot(too_fast[:, 0], too_fast[:, 1]) <= 1.0 + 1e-12)
 
 
-def test_the_policy_never_asks_for_more_than_the_acceleration_limit() -> None:
-    """The env would change the velocity at once; the planner must not rely on it."""
-    env = gym.make("IAPF-Nav-Trap-v0")
+@pytest.mark.parametrize("max_accel", [None, 1.0])
+def test_the_policy_never_asks_for_more_than_the_acceleration_limit(
+        max_accel: float | None) -> None:
+    """The env would change the velocity at once; the planner must not rely on it: it keeps
+    to its own window (per axis) or, when the robot publishes a limit (``max_accel``), to
+    that one (Euclidean), so that the env applies exactly what it asked."""
+    env = gym.make("IAPF-Nav-Trap-v0", max_accel=max_accel)
     observation, info = env.reset(seed=0)
     policy = DWAPolicy()
     policy.reset(info)
@@ -76,7 +84,11 @@ def test_the_policy_never_asks_for_more_than_the_acceleration_limit() -> None:
             action, _ = policy.predict(observation)
             velocity = observation[2:4] * info["max_speed"]
             command = action * info["max_speed"]
-            assert np.all(np.abs(command - velocity) <= 2.0 * 0.1 + 1e-5)
+            if max_accel is None:
+                assert np.all(np.abs(command - velocity) <= DWAParams().acceleration * 0.1
+                              + 1e-5)
+            else:
+                assert math.hypot(*(command - velocity)) <= max_accel * 0.1 + 1e-5
             observation, _, terminated, _, _ = env.step(action)
             if terminated:
                 break
@@ -131,7 +143,7 @@ def test_a_candidate_that_cannot_stop_before_a_return_is_rejected() -> None:
     (0.3 m free against 0.35 m needed); braking can, and the choice is admissible."""
     position, velocity = np.zeros(2), np.array([1.0, 0.0])
     wall = np.array([[0.6, y] for y in np.linspace(-1.0, 1.0, 21)])
-    params = DWAParams()
+    params = AT_2
     choice = dwa_choose(position, velocity, np.array([5.0, 0.0]), wall, NO_POINTS, 0.2, 1.0,
                         0.1, params)
     straight = np.flatnonzero(np.all(np.isclose(choice.candidates, [1.0, 0.0]), axis=1))
@@ -168,7 +180,7 @@ def test_nothing_admissible_means_putting_off_the_hit() -> None:
     forward, swerving away), not full speed toward the goal."""
     mover = np.array([[0.4, 0.1]])
     choice = dwa_choose(np.zeros(2), np.array([0.8, 0.0]), np.array([5.0, 0.0]), NO_POINTS,
-                        mover, 0.2, 1.0, 0.1, DWAParams())
+                        mover, 0.2, 1.0, 0.1, AT_2)
     assert not choice.admissible.any()
     assert choice.free_time[choice.index] == choice.free_time.max()
     assert np.allclose(choice.velocity, [0.6, -0.2])
@@ -205,7 +217,7 @@ def test_the_objective_is_the_weighted_sum_of_its_terms() -> None:
 
 def test_the_choice_heads_for_the_target_in_the_open() -> None:
     choice = dwa_choose(np.array([5.0, 5.0]), np.array([0.0, 0.0]), np.array([5.0, 9.0]),
-                        NO_POINTS, NO_POINTS, 0.2, 1.0, 0.1, DWAParams())
+                        NO_POINTS, NO_POINTS, 0.2, 1.0, 0.1, AT_2)
     assert choice.velocity[0] == pytest.approx(0.0)
     assert choice.velocity[1] == pytest.approx(0.2)
 
@@ -388,7 +400,7 @@ def test_a_tracked_return_said_to_move_off_still_blocks_where_it_is_now() -> Non
     position, velocity = np.array([5.0, 5.0]), np.array([1.0, 0.0])
     ahead = np.array([[5.55, 5.0]])  # 0.35 m from the robot's surface, straight ahead
     choice = dwa_choose(position, velocity, np.array([10.0, 5.0]), np.empty((0, 2)), ahead,
-                        0.2, 1.0, 0.1, DWAParams(), moving_velocities=np.array([[0.0, 3.0]]),
+                        0.2, 1.0, 0.1, AT_2, moving_velocities=np.array([[0.0, 3.0]]),
                         moving_growth=np.zeros(1))
     forward = (choice.candidates[:, 0] > 0.9) & (np.abs(choice.candidates[:, 1]) < 0.05)
     assert forward.any() and not choice.admissible[forward].any()
