@@ -20,6 +20,18 @@ import numba
 import numpy as np
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _box(x: float, y: float, extent: float, step: float, columns: int, rows: int
+         ) -> tuple[int, int, int, int]:
+    """The columns ``[c0, c1)`` and rows ``[r0, r1)`` of the samples (``step`` [m] apart)
+    within ``extent`` [m] of ``(x, y)`` on either axis, clipped to the grid."""
+    c0 = max(0, math.floor((x - extent) / step))
+    c1 = min(columns, math.ceil((x + extent) / step) + 1)
+    r0 = max(0, math.floor((y - extent) / step))
+    r1 = min(rows, math.ceil((y + extent) / step) + 1)
+    return c0, c1, r0, r1
+
+
 @numba.njit(cache=True, nogil=True)
 def circles_min(field: np.ndarray, xs: np.ndarray, ys: np.ndarray, circles: np.ndarray,
                 robot_radius: float, reach: float, step: float) -> None:
@@ -28,11 +40,7 @@ def circles_min(field: np.ndarray, xs: np.ndarray, ys: np.ndarray, circles: np.n
     columns, rows = len(xs), len(ys)
     for index in range(circles.shape[0]):
         x, y, radius = circles[index, 0], circles[index, 1], circles[index, 2]
-        extent = radius + robot_radius + reach
-        c0 = max(0, math.floor((x - extent) / step))
-        c1 = min(columns, math.ceil((x + extent) / step) + 1)
-        r0 = max(0, math.floor((y - extent) / step))
-        r1 = min(rows, math.ceil((y + extent) / step) + 1)
+        c0, c1, r0, r1 = _box(x, y, radius + robot_radius + reach, step, columns, rows)
         if c0 >= c1 or r0 >= r1:
             continue
         inflated = radius + robot_radius
@@ -64,11 +72,7 @@ def circles_below(xs: np.ndarray, ys: np.ndarray, wall_x: np.ndarray, wall_y: np
             out[row, column] = wall < threshold if strict else wall <= threshold
     for index in range(circles.shape[0]):
         x, y, radius = circles[index, 0], circles[index, 1], circles[index, 2]
-        extent = radius + robot_radius + reach
-        c0 = max(0, math.floor((x - extent) / step))
-        c1 = min(columns, math.ceil((x + extent) / step) + 1)
-        r0 = max(0, math.floor((y - extent) / step))
-        r1 = min(rows, math.ceil((y + extent) / step) + 1)
+        c0, c1, r0, r1 = _box(x, y, radius + robot_radius + reach, step, columns, rows)
         if c0 >= c1 or r0 >= r1:
             continue
         inflated = radius + robot_radius
