@@ -59,8 +59,11 @@ paper's flow chart) plus the local potential field below (step 3):
    bring the robot within ``margin`` (plus the estimate's uncertainty) of one within
    ``horizon``, it is replaced by the candidate velocity minimising ``|v - command| + w / ttc``
    that meets the safety filter's half-planes (below): slowing down or waiting lets a crosser
-   by, a turn passes behind it. On the diff robot the step is taken in ``(v, w)`` over the
-   dynamic window's arcs instead (:func:`avoid_predicted_drive`), after the controller. The
+   by, a turn passes behind it. On the diff robot the step is taken in ``(v, w)`` instead
+   (:func:`avoid_predicted_drive`, after the controller): over manoeuvres inside the
+   acceleration limits (a target speed and heading, :func:`manoeuvre_rollout`), and with the
+   slow movers that only free space tells from static surfaces predicted too
+   (:mod:`agents.planners.free_space`). The
    command is then passed through a *safety filter*: for every known circle, wall and
    unexplained return within ``safety_range``, with ``n`` the unit vector toward it, ``rho``
    the clearance and ``u`` its estimated velocity along ``n``, the command must satisfy ``v . n
@@ -846,6 +849,8 @@ class IAPFPolicy(LayeredPolicy):
         self._ranges = np.empty(0)
         self._directions = np.empty((0, 2))
         self._step_share = 1.0
+        self._free_space: FreeSpaceMemory | None = None
+        self._moving_tracks: dict[int, int] = {}  # track id -> scans of free-space evidence
 
     def _on_reset(self, episode: EpisodeInfo) -> None:
         self._attraction_point = None
@@ -857,7 +862,7 @@ class IAPFPolicy(LayeredPolicy):
         # the diff robot's free-space evidence of slow movers (needs a full, even scan)
         self._free_space = (FreeSpaceMemory() if episode.is_diff and evenly
                             and self.params.prediction is not None else None)
-        self._moving_tracks: dict[int, int] = {}
+        self._moving_tracks = {}
         self._known = episode.known_obstacles
         # the static repulsions move the robot by at most this share of its clearance per step
         self._step_share = self.params.repulsion_step_share / episode.dt
