@@ -20,6 +20,8 @@ import math
 import numba
 import numpy as np
 
+from agents.planners.unicycle import stopping_turn_rate
+
 _JIT = numba.njit(cache=True, nogil=True)
 _INLINE = numba.njit(cache=True, nogil=True, inline="always")
 
@@ -35,6 +37,24 @@ def _clip(value: float, low: float, high: float) -> float:
 @_INLINE
 def _sign(value: float) -> float:
     return 1.0 if value > 0.0 else -1.0 if value < 0.0 else 0.0
+
+
+@_INLINE
+def _window(speed: float, turn_rate: float, max_forward: float, max_reverse: float,
+            max_turn: float, accel: float, alpha: float, dt: float
+            ) -> tuple[float, float, float, float]:
+    """:func:`agents.planners.unicycle.velocity_window` on the five limits, the same steps."""
+    reach_v = accel * dt
+    reach_w = alpha * dt
+    v_low = max(-max_reverse, speed - reach_v)
+    v_high = min(max_forward, speed + reach_v)
+    if v_low > v_high:
+        v_low = v_high = min(max(speed, -max_reverse), max_forward)
+    w_low = max(-max_turn, turn_rate - reach_w)
+    w_high = min(max_turn, turn_rate + reach_w)
+    if w_low > w_high:
+        w_low = w_high = min(max(turn_rate, -max_turn), max_turn)
+    return v_low, v_high, w_low, w_high
 
 
 @_INLINE
@@ -126,16 +146,8 @@ def guard_scan(x: float, y: float, heading: float, command_speed: float,
     if nearest > guard_reach:
         return command_speed, command_turn
     # the window, and the command clipped to it
-    reach_v = accel * dt
-    reach_w = alpha * dt
-    v_low = max(-max_reverse, speed - reach_v)
-    v_high = min(max_forward, speed + reach_v)
-    if v_low > v_high:
-        v_low = v_high = min(max(speed, -max_reverse), max_forward)
-    w_low = max(-max_turn, turn_rate - reach_w)
-    w_high = min(max_turn, turn_rate + reach_w)
-    if w_low > w_high:
-        w_low = w_high = min(max(turn_rate, -max_turn), max_turn)
+    v_low, v_high, w_low, w_high = _window(speed, turn_rate, max_forward, max_reverse,
+                                           max_turn, accel, alpha, dt)
     asked_v = _clip(command_speed, v_low, v_high)
     asked_w = _clip(command_turn, w_low, w_high)
     fastest = max(abs(asked_v), abs(speed)) + accel * dt
@@ -288,24 +300,9 @@ def decode_diff(observation: np.ndarray, goal: np.ndarray, diagonal: float,
     return position, velocity, ranges, directions, heading, speed, turn_rate
 
 
-@_INLINE
-def _stopping_turn_rate(error: float, angular_accel: float, dt: float) -> float:
-    """:func:`agents.planners.unicycle.stopping_turn_rate`, the same steps."""
-    step = angular_accel * dt
-    half = 0.5 * step
-    budget = abs(error) / dt
-    guess = -half + math.sqrt(half * half + 2.0 * angular_accel * abs(error))
-    pieces = int(guess / step)
-    rate = guess
-    for _ in range(4):
-        rate = (budget + step * pieces * (pieces + 1) / 2.0) / (pieces + 1)
-        if rate < pieces * step and pieces > 0:
-            pieces -= 1
-        elif rate > (pieces + 1) * step:
-            pieces += 1
-        else:
-            return rate
-    return min(guess, rate)
+#: :func:`agents.planners.unicycle.stopping_turn_rate` compiled as it is (plain math: one
+#: source for both paths)
+_stopping_turn_rate = _INLINE(stopping_turn_rate)
 
 
 @_JIT
@@ -319,16 +316,8 @@ def drive_ahead(fx: float, fy: float, magnitude: float, heading: float, speed: f
     :func:`free_distance` in one call; returns ``(v, w)``."""
     max_forward, max_reverse, max_turn = limits[0], limits[1], limits[2]
     accel, alpha = limits[3], limits[4]
-    reach_v = accel * dt
-    reach_w = alpha * dt
-    v_low = max(-max_reverse, speed - reach_v)
-    v_high = min(max_forward, speed + reach_v)
-    if v_low > v_high:
-        v_low = v_high = min(max(speed, -max_reverse), max_forward)
-    w_low = max(-max_turn, turn_rate - reach_w)
-    w_high = min(max_turn, turn_rate + reach_w)
-    if w_low > w_high:
-        w_low = w_high = min(max(turn_rate, -max_turn), max_turn)
+    v_low, v_high, w_low, w_high = _window(speed, turn_rate, max_forward, max_reverse,
+                                           max_turn, accel, alpha, dt)
     if not math.isfinite(magnitude) or magnitude < min_force:
         return _clip(0.0, v_low, v_high), _clip(0.0, w_low, w_high)
     error = (math.atan2(fy, fx) - heading + math.pi) % (2.0 * math.pi) - math.pi
@@ -341,6 +330,7 @@ def drive_ahead(fx: float, fy: float, magnitude: float, heading: float, speed: f
     if free < math.inf:
         stop = 0.0
         if free > 0.0:
-            stop = -reach_v + math.sqrt(reach_v * reach_v + 2.0 * accel * free)
+            reaction = accel * dt  # unicycle.stopping_speed, the same steps
+            stop = -reaction + math.sqrt(reaction * reaction + 2.0 * accel * free)
         forward = min(forward, stop)
     return _clip(forward, v_low, v_high), _clip(turn, w_low, w_high)
