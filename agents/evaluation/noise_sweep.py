@@ -25,10 +25,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from agents.evaluation.harness import EpisodeResult, EpisodeTask, Suite, evaluate, summarize
 from agents.evaluation.outputs import atomic_write, atomic_write_text, check_output_dir
+from agents.evaluation.sweep_rates import plot_rate_curves, rate_entries
 
 __all__ = [
     "DROPOUTS",
@@ -110,9 +109,7 @@ def sweep_rates(results: Sequence[EpisodeResult], labels: Sequence[tuple[str, st
         env_id, sweep, value = json.loads(summary.scenario)
         rows.append({"policy": summary.policy, "suite": env_id, "sweep": sweep,
                      "value": value, "episodes": summary.episodes,
-                     **{name: {"rate": rate.rate, "low": rate.low, "high": rate.high}
-                        for name, rate in (("success", summary.success),
-                                           ("collision", summary.collision))}})
+                     **rate_entries(summary)})
     return rows
 
 
@@ -142,13 +139,7 @@ def sweep_figure(rates: Sequence[dict[str, Any]]) -> Any:
                               key=lambda row: row["value"])
                 if not rows:
                     continue
-                xs = [row["value"] for row in rows]
-                for key, style in (("success", "-o"), ("collision", "--s")):
-                    ys = np.array([100.0 * row[key]["rate"] for row in rows])
-                    low = ys - np.array([100.0 * row[key]["low"] for row in rows])
-                    high = np.array([100.0 * row[key]["high"] for row in rows]) - ys
-                    axis.errorbar(xs, ys, yerr=(low, high), fmt=style, capsize=3,
-                                  color=colours[policy], label=f"{policy} {key}")
+                plot_rate_curves(axis, rows, colours[policy], policy)
             axis.set_title(suite, fontsize=9)
             axis.set_xlabel(labels[sweep])
             axis.set_ylim(-3, 103)
