@@ -404,3 +404,29 @@ def test_a_tracked_return_said_to_move_off_still_blocks_where_it_is_now() -> Non
                         moving_growth=np.zeros(1))
     forward = (choice.candidates[:, 0] > 0.9) & (np.abs(choice.candidates[:, 1]) < 0.05)
     assert forward.any() and not choice.admissible[forward].any()
+
+
+def _dense_crowd_collisions(params: DWAParams, seeds: range) -> int:
+    env = gym.make("IAPF-Nav-DenseCrowd-v0")
+    collisions = 0
+    try:
+        for seed in seeds:
+            observation, info = env.reset(seed=seed)
+            policy = DWAPolicy(params)
+            policy.reset(info)
+            terminated = truncated = False
+            while not (terminated or truncated):
+                action, _ = policy.predict(observation)
+                observation, _, terminated, truncated, info = env.step(action)
+            collisions += bool(info["collision"])
+    finally:
+        env.close()
+    return collisions
+
+
+def test_the_default_window_gets_out_of_a_dense_crowds_way() -> None:
+    """Movers as fast as the robot: the old 2 m/s^2 window (0.2 m/s a step) cannot dodge
+    them, the default (the robot has no acceleration limit) can (development seeds)."""
+    seeds = range(10)
+    assert _dense_crowd_collisions(DWAParams(), seeds) == 0
+    assert _dense_crowd_collisions(AT_2, seeds) >= 2  # the control: 3 of these 10 at 2

@@ -158,3 +158,42 @@ def test_static_unknown_goods_are_never_flagged_as_moving() -> None:
                 break
         assert policy._moving_tracks == {}, seed
     env.close()
+
+
+def _inside_a_movers_disk(behind_wall: bool) -> tuple[float, float]:
+    """The (v, w) the predictive step takes for a robot at rest, facing +x, already inside the
+    grown disk of a mover 0.6 m ahead closing at 0.3 m/s, the field asking straight on;
+    with a wall 0.25 m behind it when ``behind_wall``."""
+    from agents.planners.iapf import PredictionParams, avoid_predicted_drive
+    from agents.planners.policy import Perception
+    from agents.planners.tracking import TrackedObject
+    from agents.planners.unicycle import DriveCommand
+
+    position = np.array((5.0, 5.0))
+    perception = Perception(position, np.zeros(2), np.full(BEAMS, MAX_RANGE),
+                            np.zeros((BEAMS, 2)), heading=0.0, speed=0.0, turn_rate=0.0)
+    mover = TrackedObject(nearest=np.array((5.6, 5.0)), distance=0.6, radial_speed=-0.3,
+                          beams=[0], age=10, direction=np.array((1.0, 0.0)),
+                          track_velocity=np.array((-0.3, 0.0)), velocity_std=0.0,
+                          center=np.array((6.0, 5.0)), track_id=1)
+    static = (np.array([[4.55, y, 0.0] for y in np.linspace(4.0, 6.0, 21)])
+              if behind_wall else np.empty((0, 3)))
+    drive = avoid_predicted_drive(perception, DriveCommand(0.1, 0.0), [mover], static,
+                                  np.array((25.0, 20.0)), 0.2, DriveLimits(), 0.1,
+                                  PredictionParams(), desired=np.array((1.0, 0.0)))
+    return drive.speed, drive.turn_rate
+
+
+def test_inside_a_movers_disk_the_robot_takes_a_manoeuvre_that_leaves_it() -> None:
+    """Every manoeuvre meets the mover at once (the same time-to-collision penalty): how deep
+    each goes into its disk tells them apart, so the robot does not drive on into it."""
+    speed, _ = _inside_a_movers_disk(behind_wall=False)
+    assert speed < 0.0  # backs off (its first step: the window's reverse edge)
+
+
+def test_the_static_world_keeps_the_robot_from_backing_into_a_wall() -> None:
+    """The same, with a wall 0.25 m behind: backing off would go inside the static margin and
+    on into the wall (the margin's shortfall is paid for, a touching manoeuvre left out while
+    another is not), so the robot turns instead; without the static terms it backs off."""
+    speed, turn = _inside_a_movers_disk(behind_wall=True)
+    assert speed >= 0.0 and abs(turn) > 0.0
