@@ -13,8 +13,11 @@ last scans instead of a grid, for the few points that ask.
 It is evidence, not a velocity: it says *that* an object moves, not how fast; the tracker's
 filter says how fast (:mod:`agents.planners.tracking`). It fires on movers that walk slower
 than the tracker can tell from a static surface seen from a moving robot (whose visible part
-slides as the robot drives by), and never on a static surface, whatever the robot does: an
-occluded beam (one that ended short of the point) is no evidence either way.
+slides as the robot drives by), and seldom on a static surface, whatever the robot does (the
+two beams around a return of an obstacle wider than the beam spacing cannot both pass well
+behind it; the end of a thin wall seen at a grazing angle sometimes fits between them: on
+development seeds none of Unknown-Diff's 269 static tracks was flagged, some of Maze's were).
+An occluded beam (one that ended short of the point) is no evidence either way.
 """
 
 from __future__ import annotations

@@ -937,12 +937,11 @@ class IAPFPolicy(LayeredPolicy):
         one of the last scans went on well past it, in ``SEEN_MOVING_SCANS`` scans of the
         track (then for the track's life). A mover slower than the tracker can tell from a
         static surface sliding past a driving robot, on cells the map confirms because it
-        moves a few centimetres a scan, is this, and a static surface never: so the diff
+        moves a few centimetres a scan, is this, and a static surface seldom: so the diff
         robot, which cannot step aside at the last moment, predicts it too. The scan is kept
         after (a scan is no evidence about itself), if it has a return the known map does not
-        explain: a scan of the known map alone is skipped (no cost on a known map), which
-        leaves the test sound, as a static surface is seen through by no scan, however
-        old."""
+        explain: a scan of the known map alone is skipped (no cost on a known map); an older
+        scan is no likelier to see through a static surface than a recent one."""
         memory = self._free_space
         if memory is None or not unexplained.any():
             return []
