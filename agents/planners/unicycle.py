@@ -319,6 +319,7 @@ class UnicycleController:
         return DriveCommand(float(v), float(w))
 
 
+
 def stopping_speed(distance: float, linear_accel: float, dt: float) -> float:
     """The largest forward speed [m/s] that, held for one control step and then braked at
     ``linear_accel``, stops within ``distance`` [m]: the root of ``v dt + v^2 / (2 a) =
@@ -539,7 +540,10 @@ def arc_guard(position: np.ndarray, heading: float, command: DriveCommand, speed
     radius 0, known obstacles)
     and wall, or, inside the margin already, gets no closer than the robot is; else the
     nearest such command among slower ones and turns to the window's edges (module docstring);
-    else the one whose stopping path stays farthest from everything.
+    else the one whose stopping path stays farthest from everything. Where a circle grows, that
+    last choice is made among the commands that keep the margin from the circles that do not
+    grow and the walls (a worst-case mover must not push the robot into what is certainly
+    there), else it is the one farthest from those.
 
     :param speed: applied forward speed [m/s]; ``turn_rate``: applied turn rate [rad/s].
     :param growth: (K,) how fast each circle may come toward the robot [m/s] (what the known
@@ -591,6 +595,14 @@ def arc_guard(position: np.ndarray, heading: float, command: DriveCommand, speed
         cost = (np.abs(grid[:, 0] - command.speed) / limits.max_forward_speed
                 + 2.0 * np.abs(grid[:, 1] - command.turn_rate) / limits.max_turn_rate)
         index = int(np.argmin(np.where(admissible, cost, math.inf)))
+    elif growth is not None and np.any(growth > 0.0):
+        # what may move, grown at its worst case, leaves no command room: the static world is
+        # certain, so a command that keeps the margin from it comes first (the farthest from
+        # the grown circles among those), else the one farthest from the static world
+        static = _gaps(paths, circles, walls, robot_radius).min(axis=1)
+        safe = static >= needed
+        index = int(np.argmax(np.where(safe, worst, -math.inf)) if safe.any()
+                    else np.argmax(static))
     else:
         index = int(np.argmax(worst))
     return DriveCommand(float(grid[index, 0]), float(grid[index, 1]))

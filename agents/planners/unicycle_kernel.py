@@ -248,6 +248,37 @@ def guard_scan(x: float, y: float, heading: float, command_speed: float,
                 best_cost = cost
                 best_index = index
     chosen = best_index if best_index >= 0 else farthest_index
+    if best_index < 0:
+        grows = False
+        for k in range(near):
+            if growth[k] > 0.0:
+                grows = True
+        if grows:
+            # the static world first (arc_guard): of the commands that keep the margin from
+            # the circles that do not grow and the walls, the farthest from the grown ones;
+            # else the farthest from the static world
+            still = np.zeros(near)
+            safe_best = -math.inf
+            safe_index = -1
+            static_best = -math.inf
+            static_index = 0
+            for index in range(16):
+                candidate_v = speeds[index // 4]
+                candidate_w = turns[index % 4]
+                static = _worst_gap(x, y, heading, candidate_v, candidate_w, count, circles,
+                                    still, near, width, height, walls, radius, accel, alpha,
+                                    dt, step, needed, False)
+                if static > static_best:
+                    static_best = static
+                    static_index = index
+                if static >= needed:
+                    worst = _worst_gap(x, y, heading, candidate_v, candidate_w, count,
+                                       circles, growth, near, width, height, walls, radius,
+                                       accel, alpha, dt, step, needed, False)
+                    if worst > safe_best:
+                        safe_best = worst
+                        safe_index = index
+            chosen = safe_index if safe_index >= 0 else static_index
     return speeds[chosen // 4], turns[chosen % 4]
 
 
@@ -334,3 +365,4 @@ def drive_ahead(fx: float, fy: float, magnitude: float, heading: float, speed: f
             stop = -reaction + math.sqrt(reaction * reaction + 2.0 * accel * free)
         forward = min(forward, stop)
     return _clip(forward, v_low, v_high), _clip(turn, w_low, w_high)
+

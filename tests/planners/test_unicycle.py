@@ -24,6 +24,7 @@ from agents.planners.unicycle import (
     DWAUnicycleParams,
     RegulatedPurePursuit,
     UnicycleController,
+    _gaps,
     arc_guard,
     arc_rollout,
     braking_rollout,
@@ -307,6 +308,38 @@ def test_guard_scan_numba_gives_the_numpy_command() -> None:
         assert guard_scan(*case, backend="numba") == pure
         changed += pure != case[2]
     assert changed > 30  # the cases reach the filter's choice, not only its early exit
+
+
+def test_arc_guard_keeps_the_static_margin_when_a_worst_case_mover_leaves_no_room() -> None:
+    # at 0.9 m/s between a known circle ahead right and a return ahead left that may move
+    # (grown 0.5 m/s): no command keeps the margin from the grown return, and the one farthest
+    # from it (the old last resort) turns right to 9 mm of the known circle. The static world
+    # is certain: the guard must keep its 3 cm margin from it
+    circles = np.array([[0.7, 0.35, 0.0], [0.8, -0.6, 0.5]])
+    growth = np.array([0.5, 0.0])
+    v_low, _, w_low, w_high = velocity_window(0.9, 0.0, LIMITS, DT)
+    grid = np.array([(v, w) for v in np.linspace(0.9, v_low, 4) for w in (0.0, w_low, w_high)])
+    paths = braking_rollout(0.0, 0.0, 0.0, grid, LIMITS, DT)
+    times = 0.05 * np.arange(1, paths.shape[1] + 1)
+    grown = _gaps(paths, circles, None, 0.2, growth, times).min(axis=1)
+    static = _gaps(paths, circles, None, 0.2).min(axis=1)
+    assert (grown < 0.03).all()  # no room against the grown return
+    assert static[int(np.argmax(grown))] < 0.03  # the farthest from it breaks the margin
+    command = arc_guard(np.zeros(2), 0.0, DriveCommand(0.9, 0.0), 0.9, 0.0, circles, None,
+                        0.2, LIMITS, DT, 0.03, growth)
+    chosen = braking_rollout(0.0, 0.0, 0.0, np.array([[command.speed, command.turn_rate]]),
+                             LIMITS, DT)
+    assert float(_gaps(chosen, circles[1:], None, 0.2).min()) >= 0.03
+    # the scan's filter, numpy and compiled, makes the same choice with the return as a scan's
+    # (may move) and the circle as the known map's, in the middle of a large world
+    pytest.importorskip("numba")
+    centre = np.array((25.0, 25.0))
+    case = (centre, 0.0, DriveCommand(0.9, 0.0), 0.9, 0.0, centre + circles[:1, :2],
+            np.array([math.hypot(0.7, 0.35)]), 10.0, np.array([True]), None,
+            circles[1:] + np.array((25.0, 25.0, 0.0)), np.array((50.0, 50.0)), 0.2, LIMITS,
+            DT, 0.03, 0.5)
+    assert guard_scan(*case, backend="numpy") == command
+    assert guard_scan(*case, backend="numba") == command
 
 
 def test_free_distance_and_decoding_numba_give_the_numpy_numbers() -> None:
