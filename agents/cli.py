@@ -131,7 +131,7 @@ def _bench(args: argparse.Namespace) -> int:
     elif args.target == "planners" and args.diff:
         from agents.bench.planners import bench_diff_steps
 
-        result = bench_diff_steps()
+        result = bench_diff_steps(repeats=args.repeats or 3)
     elif args.target == "planners":
         from agents.bench.planners import run_planner_bench
 
@@ -151,7 +151,8 @@ def add_bench(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[t
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--steps", type=_COUNT, default=20_000, help="env steps per run (env)")
     parser.add_argument("--repeats", type=_COUNT, default=None,
-                        help="runs per env, medians reported (default: env 5, train 1)")
+                        help="runs per env, medians reported (default: env 5, train 1, "
+                             "planners --diff 3: the fastest run of each step)")
     parser.add_argument("--n-beams", type=_COUNT, default=32, help="lidar beams (env)")
     parser.add_argument("--env", default="IAPF-Nav-v0", help="env id (train; env --noise)")
     parser.add_argument("--timesteps", type=_COUNT, default=1_000_000,

@@ -295,35 +295,53 @@ DIFF_PAIRS: tuple[tuple[str, str], ...] = (
 
 
 def bench_diff_steps(seeds: Sequence[int] = range(10_000, 10_005),
-                     pairs: Sequence[tuple[str, str]] = DIFF_PAIRS) -> dict[str, float | int]:
+                     pairs: Sequence[tuple[str, str]] = DIFF_PAIRS, repeats: int = 3
+                     ) -> dict[str, float | int]:
     """IAPF's cost per control step on the differential-drive robot against the holonomic
     one (issue 19's target: a diff median at most 1.3x): thread CPU time of every
     ``predict`` over whole episodes, the holonomic and the diff episode of each suite and seed
-    run one after the other in this process (so a busy spell of the machine hits both), medians
-    and p99 over all steps, and their ratios."""
-    holonomic: list[np.ndarray] = []
-    diff: list[np.ndarray] = []
+    run one after the other in this process (so a busy spell of the machine hits both),
+    medians and p99 over all steps, and their ratios.
+
+    As in :func:`bench_iapf_steps`, each episode (deterministic) is run ``repeats`` times,
+    the two robots' runs alternating, and every step's time is the fastest of its identical
+    runs; the ratios of the first runs alone are reported too (``..._single_run``)."""
+    if repeats < 1:
+        raise ValueError(f"repeats: expected at least 1, got {repeats}")
+    best: dict[str, list[np.ndarray]] = {"holonomic": [], "diff": []}
+    first: dict[str, list[np.ndarray]] = {"holonomic": [], "diff": []}
     for seed in seeds:
         for holonomic_id, diff_id in pairs:
-            for env_id, store in ((holonomic_id, holonomic), (diff_id, diff)):
-                env = gym.make(env_id)
-                try:
-                    store.append(_timed_episode(env, int(seed))[1])
-                finally:
-                    env.close()
-    if not holonomic:
+            runs: dict[str, list[np.ndarray]] = {"holonomic": [], "diff": []}
+            for _ in range(repeats):
+                for env_id, robot in ((holonomic_id, "holonomic"), (diff_id, "diff")):
+                    env = gym.make(env_id)
+                    try:
+                        runs[robot].append(_timed_episode(env, int(seed))[1])
+                    finally:
+                        env.close()
+            for robot, times in runs.items():
+                if any(len(run) != len(times[0]) for run in times):
+                    raise RuntimeError(f"{robot} seed {seed}: expected identical episodes, got "
+                                       f"{[len(run) for run in times]} steps")
+                best[robot].append(np.min(times, axis=0))
+                first[robot].append(times[0])
+    if not best["holonomic"]:
         raise ValueError("seeds: expected at least one seed, got none")
-    hol, dif = np.concatenate(holonomic), np.concatenate(diff)
+    hol, dif = np.concatenate(best["holonomic"]), np.concatenate(best["diff"])
     result: dict[str, float | int] = {
         "iapf_holonomic_step_cpu_ms_median": float(np.median(hol)),
         "iapf_holonomic_step_cpu_ms_p99": float(np.percentile(hol, 99)),
         "iapf_diff_step_cpu_ms_median": float(np.median(dif)),
         "iapf_diff_step_cpu_ms_p99": float(np.percentile(dif, 99)),
-        "iapf_holonomic_steps": int(hol.size), "iapf_diff_steps": int(dif.size)}
+        "iapf_holonomic_steps": int(hol.size), "iapf_diff_steps": int(dif.size),
+        "repeats": repeats}
     result["diff_over_holonomic_median"] = (result["iapf_diff_step_cpu_ms_median"]
                                             / result["iapf_holonomic_step_cpu_ms_median"])
     result["diff_over_holonomic_p99"] = (result["iapf_diff_step_cpu_ms_p99"]
                                          / result["iapf_holonomic_step_cpu_ms_p99"])
+    hol1, dif1 = np.concatenate(first["holonomic"]), np.concatenate(first["diff"])
+    result["diff_over_holonomic_median_single_run"] = float(np.median(dif1) / np.median(hol1))
     return result
 
 

@@ -104,7 +104,7 @@ from agents.planners.apf import MIN_CLEARANCE, speed_mapping
 from agents.planners.free_space import FreeSpaceMemory
 from agents.planners.global_layer import GlobalLayerParams, GlobalStep, LayeredPolicy
 from agents.planners.occupancy import DEFAULT_RESOLUTION, CostModel
-from agents.planners.policy import EpisodeInfo, Perception
+from agents.planners.policy import DRIVE_MARGIN, EpisodeInfo, Perception
 from agents.planners.tracking import ObjectTracker, TrackedObject
 from agents.planners.unicycle import (
     DriveCommand,
@@ -903,7 +903,7 @@ class IAPFPolicy(LayeredPolicy):
         command = filter_command(episode, self._known, perception.position, command,
                                  step.points, step.unexplained, objects, p.safety_clearance,
                                  p.safety_time, p.safety_range)
-        drive = self.drive_of(command, perception)
+        movers: list[TrackedObject] = []
         if p.prediction is not None and episode.drive_limits is not None:
             # slow movers too (the dynamic suite's walk at 0.2-0.5 m/s, their returns on
             # confirmed cells): the diff robot needs the early warning most
@@ -913,11 +913,6 @@ class IAPFPolicy(LayeredPolicy):
                                                                 for other in predicted)]
             movers += self._seen_moving(perception, step.points, step.unexplained, objects,
                                         movers)
-            if movers:
-                drive = avoid_predicted_drive(
-                    perception, drive, movers, self._static_circles(perception, step, movers),
-                    episode.world_size, episode.robot_radius, episode.drive_limits,
-                    episode.dt, p.prediction, desired=command)
         grid = self.grid
         may_move = self._may_move(step)
         if self._moving_tracks:
@@ -925,9 +920,24 @@ class IAPFPolicy(LayeredPolicy):
             for obj in objects:
                 if self._moving_tracks.get(obj.track_id, 0) >= SEEN_MOVING_SCANS:
                     may_move[obj.beams] = True
+        remembered = None if grid is None else grid.sensed_points
+        controller = self.controller
+        if not movers and controller is not None:
+            # the controller's command and the guard in one call (the common step)
+            return controller.guarded_command_ahead(
+                command, perception.heading, perception.speed, perception.turn_rate,
+                perception.ranges, episode.beam_directions, episode.lidar_max_range,
+                episode.robot_radius, DRIVE_MARGIN, perception.position, step.points,
+                may_move, remembered, episode.known_obstacles, episode.world_size,
+                p.safety_clearance, p.guard_obstacle_speed)
+        drive = self.drive_of(command, perception)
+        if movers and episode.drive_limits is not None and p.prediction is not None:
+            drive = avoid_predicted_drive(
+                perception, drive, movers, self._static_circles(perception, step, movers),
+                episode.world_size, episode.robot_radius, episode.drive_limits,
+                episode.dt, p.prediction, desired=command)
         return guard_drive(episode, perception, drive, step.points, may_move,
-                           self.params.safety_clearance, self.params.guard_obstacle_speed,
-                           None if grid is None else grid.sensed_points)
+                           p.safety_clearance, p.guard_obstacle_speed, remembered)
 
     def _seen_moving(self, perception: Perception, points: np.ndarray,
                      unexplained: np.ndarray, objects: list[TrackedObject],

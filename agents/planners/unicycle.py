@@ -319,6 +319,38 @@ class UnicycleController:
         return DriveCommand(float(v), float(w))
 
 
+    def guarded_command_ahead(self, desired: np.ndarray, heading: float, speed: float,
+                              turn_rate: float, ranges: np.ndarray,
+                              local_directions: np.ndarray, max_range: float,
+                              robot_radius: float, margin: float, position: np.ndarray,
+                              points: np.ndarray, may_move: np.ndarray,
+                              remembered: np.ndarray | None, known: np.ndarray,
+                              world_size: np.ndarray, guard_margin: float,
+                              obstacle_speed: float) -> DriveCommand:
+        """:meth:`command_ahead` through :func:`guard_scan` (the scan's hit ``points``, those
+        that ``may_move``, the ``remembered`` and ``known`` circles, the walls; ``ranges``
+        are also the guard's, at the episode's ``max_range``): one compiled call where numba
+        is installed, the same command as the two in numpy."""
+        kernel = _kernel()
+        if kernel is None:
+            drive = self.command_ahead(desired, heading, speed, turn_rate, ranges,
+                                       local_directions, max_range, robot_radius, margin)
+            return guard_scan(position, heading, drive, speed, turn_rate, points, ranges,
+                              max_range, may_move, remembered, known, world_size,
+                              robot_radius, self.limits, self.dt, guard_margin,
+                              obstacle_speed)
+        fx, fy = float(desired[0]), float(desired[1])
+        p = self.params
+        v, w = kernel.drive_guarded(
+            fx, fy, math.hypot(fx, fy), float(heading), float(speed), float(turn_rate), ranges,
+            local_directions, float(max_range), float(robot_radius), float(margin),
+            _limits_array(self.limits), self.dt, p.heading_gain, p.behind, p.min_force,
+            float(position[0]), float(position[1]), points, may_move,
+            _EMPTY_POINTS if remembered is None else remembered, known,
+            float(world_size[0]), float(world_size[1]), float(guard_margin),
+            float(obstacle_speed), 0.05)
+        return DriveCommand(float(v), float(w))
+
 
 def stopping_speed(distance: float, linear_accel: float, dt: float) -> float:
     """The largest forward speed [m/s] that, held for one control step and then braked at

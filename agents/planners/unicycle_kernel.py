@@ -366,3 +366,21 @@ def drive_ahead(fx: float, fy: float, magnitude: float, heading: float, speed: f
         forward = min(forward, stop)
     return _clip(forward, v_low, v_high), _clip(turn, w_low, w_high)
 
+
+@_JIT
+def drive_guarded(fx: float, fy: float, magnitude: float, heading: float, speed: float,
+                  turn_rate: float, ranges: np.ndarray, local_directions: np.ndarray,
+                  max_range: float, robot_radius: float, drive_margin: float,
+                  limits: np.ndarray, dt: float, heading_gain: float, behind: float,
+                  min_force: float, x: float, y: float, points: np.ndarray,
+                  may_move: np.ndarray, remembered: np.ndarray, known: np.ndarray,
+                  width: float, height: float, guard_margin: float, obstacle_speed: float,
+                  step: float) -> tuple[float, float]:
+    """:func:`drive_ahead`'s command through :func:`guard_scan` in one call (IAPF's diff step
+    when no mover is predicted: one dispatch instead of two); returns ``(v, w)``."""
+    v, w = drive_ahead(fx, fy, magnitude, heading, speed, turn_rate, ranges, local_directions,
+                       max_range, robot_radius, drive_margin, limits, dt, heading_gain,
+                       behind, min_force)
+    return guard_scan(x, y, heading, v, w, speed, turn_rate, points, ranges,
+                      max_range * (1.0 - 1e-6), may_move, remembered, known, width, height,
+                      robot_radius, limits, dt, guard_margin, obstacle_speed, step)

@@ -44,9 +44,13 @@ def test_bench_astar_rejects_an_unknown_backend() -> None:
 def test_the_diff_step_bench_reports_both_robots_and_their_ratio() -> None:
     from agents.bench.planners import bench_diff_steps
 
-    result = bench_diff_steps(seeds=[0], pairs=[("IAPF-Nav-v0", "IAPF-Nav-Diff-v0")])
+    result = bench_diff_steps(seeds=[0], pairs=[("IAPF-Nav-v0", "IAPF-Nav-Diff-v0")],
+                              repeats=2)
     assert result["iapf_holonomic_steps"] > 0 and result["iapf_diff_steps"] > 0
+    assert result["repeats"] == 2 and result["diff_over_holonomic_median_single_run"] > 0.0
     assert result["diff_over_holonomic_median"] == pytest.approx(
         result["iapf_diff_step_cpu_ms_median"] / result["iapf_holonomic_step_cpu_ms_median"])
     with pytest.raises(ValueError, match="seeds"):
         bench_diff_steps(seeds=[])
+    with pytest.raises(ValueError, match="repeats"):
+        bench_diff_steps(seeds=[0], repeats=0)
