@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import functools
+import importlib.util
 import math
+from types import ModuleType
 
 import numpy as np
 
@@ -11,6 +14,16 @@ from agents.planners.policy import EpisodeInfo, explained_by_map
 from agents.planners.scan_filter import EXPLAINED_SIGMAS
 
 RASTER_CELLS = 2_000_000  # the most cells of the raster that tells explained returns
+
+
+@functools.cache
+def _kernel() -> ModuleType | None:
+    """:mod:`agents.planners.mapping_kernel` (imports numba), or None without numba."""
+    if importlib.util.find_spec("numba") is None:
+        return None
+    from agents.planners import mapping_kernel
+
+    return mapping_kernel
 
 
 class LidarMapper:
@@ -273,10 +286,24 @@ class LidarMapper:
         they were seen: the two beams beyond them tell that the surface has gone). The
         small-angle distance to the beam, one beam per cell."""
         grid = self.grid
+        reach = self.episode.lidar_max_range
+        kernel = _kernel()
+        if kernel is not None:  # the same mask in one compiled loop (mapping_kernel)
+            first = self._first_angle + self._heading if self._heading else self._first_angle
+            return kernel.seen_by_bearing(
+                float(position[0]), float(position[1]), grid.sensed_points, grid.sensed_cells,
+                self.evidence, ranges, float(reach), first, self._spacing,
+                grid.spec.resolution, np.float32(self.confirm_evidence),
+                np.float32(self.hit_evidence), self.keep_before_hit)
+        return self._seen_by_bearing_numpy(position, ranges)
+
+    def _seen_by_bearing_numpy(self, position: np.ndarray, ranges: np.ndarray) -> np.ndarray:
+        """:meth:`_seen_by_bearing` in numpy (without numba, and the kernel's reference)."""
+        grid = self.grid
+        reach = self.episode.lidar_max_range
         seen = np.zeros(grid.sensed_cells.size, dtype=bool)
         # only what lies within the lidar's reach can be seen through
         relative = grid.sensed_points - position
-        reach = self.episode.lidar_max_range
         within = np.flatnonzero(relative[:, 0] ** 2 + relative[:, 1] ** 2 < reach * reach)
         if within.size == 0:
             return seen

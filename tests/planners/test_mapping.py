@@ -212,3 +212,32 @@ def test_a_scan_looked_up_in_the_raster_by_the_caller_gives_the_same_map() -> No
             break
     assert mappers[0].grid.sensed_cells.size > 0
     env.close()
+
+
+@pytest.mark.parametrize("confirm_evidence", [2.0, 1.7])
+def test_the_compiled_bearing_lookup_gives_the_numpy_mask(confirm_evidence: float) -> None:
+    pytest.importorskip("numba")
+    episode = EpisodeInfo.from_info(_info(EMPTY))
+    grid = OccupancyGrid(GridSpec.for_world(episode.world_size), episode.known_obstacles,
+                         episode.robot_radius)
+    mapper = LidarMapper(grid, episode, confirm_evidence=confirm_evidence)
+    rng = np.random.default_rng(3)
+    count = len(episode.lidar_angles)
+    compared = seen = 0
+    for _ in range(60):
+        position = rng.uniform((4.0, 4.0), (21.0, 16.0))
+        # returns scattered round the robot (fresh, confirmed and between-returns marks)
+        ranges = np.where(rng.random(count) < 0.7, rng.uniform(0.3, 4.0, count),
+                          episode.lidar_max_range)
+        heading = float(rng.uniform(-math.pi, math.pi)) if rng.random() < 0.5 else 0.0
+        turned = np.column_stack((np.cos(episode.lidar_angles + heading),
+                                  np.sin(episode.lidar_angles + heading)))
+        mapper._heading = heading
+        if grid.sensed_cells.size:
+            compiled = mapper._seen_by_bearing(position, ranges)
+            pure = mapper._seen_by_bearing_numpy(position, ranges)
+            assert compiled.dtype == pure.dtype and np.array_equal(compiled, pure)
+            compared += compiled.size
+            seen += int(compiled.sum())
+        mapper.update(position, ranges, turned, heading)
+    assert compared > 1000 and seen > 50  # the masks were not all empty
