@@ -121,11 +121,17 @@ SEEN_MOVING_SCANS = 2  # scans of free-space evidence after which a track is a m
 class PredictionParams:
     """The predictive step of the local planner (:func:`avoid_predicted`).
 
-    :param horizon: a collision predicted later than this is ignored [s].
+    :param horizon: a collision predicted later than this is ignored [s]: 3 s, so that a
+        mover faster than the robot (a crosser at 1.5 m/s) is seen coming while a side-step
+        still leaves its way.
     :param drive_horizon: the same for the differential-drive robot [s], longer: it needs
         about a second to turn away and speed up before it can leave a mover's way.
     :param ttc_weight: weight of the time-to-collision penalty ``w / ttc`` [m], against the
-        deviation from the field's velocity [m/s].
+        deviation from the field's velocity [m/s]: 2 m, so that a contact predicted within
+        2 s weighs more than a full-speed side-step (at 0.5 m a contact in half a second
+        weighed as much, and the robot ran ahead of a faster mover until it was caught).
+    :param drive_ttc_weight: the same for the differential-drive robot's manoeuvres [m]
+        (:func:`avoid_predicted_drive`).
     :param margin: kept between the robot's disk and a mover's predicted disk [m].
     :param speed_samples: candidate speeds (from 0 to the max speed, evenly).
     :param direction_samples: candidate directions.
@@ -135,9 +141,10 @@ class PredictionParams:
         mover's grown disk over the horizon [1/m] (:func:`avoid_predicted_drive`).
     """
 
-    horizon: float = 2.0  # [s]
+    horizon: float = 3.0  # [s]
     drive_horizon: float = 3.5  # [s]
-    ttc_weight: float = 0.5  # [m]
+    ttc_weight: float = 2.0  # [m]
+    drive_ttc_weight: float = 0.5  # [m]
     margin: float = 0.1  # [m]
     speed_samples: int = 5
     direction_samples: int = 24
@@ -145,8 +152,8 @@ class PredictionParams:
     depth_weight: float = 10.0  # [1/m]: 0.1 m deeper weighs a whole deviation
 
     def __post_init__(self) -> None:
-        for name in ("horizon", "drive_horizon", "ttc_weight", "margin", "uncertainty",
-                     "depth_weight"):
+        for name in ("horizon", "drive_horizon", "ttc_weight", "drive_ttc_weight", "margin",
+                     "uncertainty", "depth_weight"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
                     math.isfinite(value) and value >= 0.0):
@@ -770,7 +777,8 @@ def avoid_predicted_drive(perception: Perception, drive: DriveCommand,
     ttc, depth = first_contact(paths)
     # a robot already inside a grown disk meets it at once on every manoeuvre: the depth it
     # goes to tells those that leave from those that stay
-    penalty = np.where(ttc >= horizon, 0.0, params.ttc_weight / np.maximum(ttc, 1e-3)) \
+    penalty = np.where(ttc >= horizon, 0.0,
+                       params.drive_ttc_weight / np.maximum(ttc, 1e-3)) \
         + params.depth_weight * depth
     offset = np.abs((targets[:, 1] - want_e + math.pi) % (2.0 * math.pi) - math.pi)
     cost = (np.abs(targets[:, 0] - want_v) / limits.max_forward_speed + offset / math.pi

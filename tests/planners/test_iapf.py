@@ -425,6 +425,23 @@ def test_the_robot_yields_to_a_crosser_and_passes_behind_it() -> None:
     assert path[crossing, 1] > episode.positions[crossing, 1]  # the mover had passed
 
 
+def test_fast_crossers_are_side_stepped_not_outrun() -> None:
+    """Crossing development seeds (never test seeds) where IAPF with the old weighting of the
+    predictive step (2 s ahead, ``0.5 m / ttc``) was caught: a crosser faster than the robot
+    came from behind or the side and a contact 0.5 s ahead weighed less than a full-speed
+    side-step, so the robot ran ahead of it. With ``2 m / ttc`` over 3 s it steps aside."""
+    from agents.planners.iapf import IAPFParams, PredictionParams
+
+    seeds = (78, 104, 114, 128)
+    old = IAPFParams(prediction=PredictionParams(horizon=2.0, ttc_weight=0.5))
+    caught = [run_episode(IAPFPolicy(old), "IAPF-Nav-Crossing-v0", seed=seed).collision
+              for seed in seeds]
+    assert sum(caught) >= 3  # the control: these seeds do catch the old weighting
+    for seed in seeds:
+        episode = run_episode(IAPFPolicy(), "IAPF-Nav-Crossing-v0", seed=seed)
+        assert not episode.collision, f"seed {seed}: {episode.outcome}"
+
+
 def test_a_head_on_mover_is_avoided() -> None:
     center, velocity = (11.0, 5.0), (-1.0, 0.0)
     episode = run_episode(IAPFPolicy(), scenario=_crossing(velocity, center), max_steps=400)

@@ -151,7 +151,7 @@ def _dropped_near(factory: Callable[[], ScriptedPolicy], planner_info: dict[str,
                   near: float = 1.2, steps: int = 400) -> dict[str, Any]:
     """``mover_no_path`` (the start walled in by unknown obstacles, a mover heading for the
     robot) with every beam whose return is nearer than ``near`` [m] dropped ("no return") on
-    two scans of every three; the final info."""
+    three scans of every four; the final info."""
     env = gym.make("IAPF-Nav-v0")
     observation, info = env.reset(seed=0, options={"scenario": str(MOVER_NO_PATH)})
     policy = factory()
@@ -160,7 +160,7 @@ def _dropped_near(factory: Callable[[], ScriptedPolicy], planner_info: dict[str,
     try:
         for step in range(steps):
             seen = observation.copy()
-            if step % 3 != 2:
+            if step % 4 != 3:
                 seen[4:][seen[4:] * max_range < near] = 1.0
             action, _ = policy.predict(seen)
             observation, _, terminated, truncated, info = env.step(action)
@@ -178,9 +178,11 @@ def test_dropouts_on_what_is_near_do_not_drive_the_robot_into_it(name: str) -> N
 
 def test_dropouts_taken_at_their_word_do_drive_iapf_into_the_mover() -> None:
     """The control of the test above: without the filter (exact sensing assumed) IAPF is hit
-    (DWA, whose movers' prediction changes apart from this work, is left out). Two scans of
-    three are dropped: with one of two, since the tracker cuts a cluster no circle fits, the
-    mover has a track of its own apart from the wall and IAPF gets away unfiltered."""
+    (DWA, whose movers' prediction changes apart from this work, is left out). Three scans of
+    four are dropped: with one of two, since the tracker cuts a cluster no circle fits, the
+    mover has a track of its own apart from the wall, and with two of three, since the
+    predictive step weighs a contact within its 3 s horizon above a full-speed side-step,
+    IAPF gets away unfiltered."""
     assert _dropped_near(IAPFPolicy, {"sensor_noise": None})["collision"]
 
 
