@@ -318,7 +318,6 @@ class UnicycleController:
                                   p.behind, p.min_force)
         return DriveCommand(float(v), float(w))
 
-
     def guarded_command_ahead(self, desired: np.ndarray, heading: float, speed: float,
                               turn_rate: float, ranges: np.ndarray,
                               local_directions: np.ndarray, max_range: float,
