@@ -232,12 +232,14 @@ def guard_scan(x: float, y: float, heading: float, command_speed: float,
     best_index = -1
     farthest = -math.inf
     farthest_index = 0
+    worsts = np.empty(16)
     for index in range(16):
         candidate_v = speeds[index // 4]
         candidate_w = turns[index % 4]
         worst = _worst_gap(x, y, heading, candidate_v, candidate_w, count, circles, growth,
                            near, width, height, walls, radius, accel, alpha, dt, step, needed,
                            False)
+        worsts[index] = worst
         if worst > farthest:
             farthest = worst
             farthest_index = index
@@ -271,13 +273,9 @@ def guard_scan(x: float, y: float, heading: float, command_speed: float,
                 if static > static_best:
                     static_best = static
                     static_index = index
-                if static >= needed:
-                    worst = _worst_gap(x, y, heading, candidate_v, candidate_w, count,
-                                       circles, growth, near, width, height, walls, radius,
-                                       accel, alpha, dt, step, needed, False)
-                    if worst > safe_best:
-                        safe_best = worst
-                        safe_index = index
+                if static >= needed and worsts[index] > safe_best:
+                    safe_best = worsts[index]
+                    safe_index = index
             chosen = safe_index if safe_index >= 0 else static_index
     return speeds[chosen // 4], turns[chosen % 4]
 
