@@ -863,18 +863,17 @@ class IAPFPolicy(LayeredPolicy):
     def _on_reset(self, episode: EpisodeInfo) -> None:
         self._attraction_point = None
         self.tracker = ObjectTracker.for_lidar(episode.dt, episode.range_std)
-        angles = np.asarray(episode.lidar_angles, dtype=np.float64)
-        count = len(angles)
-        evenly = count >= 8 and bool(np.allclose(
-            np.diff(np.unwrap(angles)), 2.0 * math.pi / count, atol=1e-9))
-        # the diff robot's free-space evidence of slow movers (needs a full, even scan)
-        self._free_space = (FreeSpaceMemory() if episode.is_diff and evenly
-                            and self.params.prediction is not None else None)
         self._moving_tracks = {}
         self._known = episode.known_obstacles
         # the static repulsions move the robot by at most this share of its clearance per step
         self._step_share = self.params.repulsion_step_share / episode.dt
         super()._on_reset(episode)
+        # the diff robot's free-space evidence of slow movers (needs a full scan of at least
+        # 8 beams spread evenly, as the mapper tells)
+        mapper = self.mapper
+        evenly = (len(episode.lidar_angles) >= 8 and mapper is not None and mapper.uniform)
+        self._free_space = (FreeSpaceMemory() if episode.is_diff and evenly
+                            and self.params.prediction is not None else None)
 
     @property
     def attraction_point(self) -> np.ndarray | None:

@@ -116,7 +116,8 @@ class LidarMapper:
         self._first_angle = float(angles[0]) if count else 0.0
         self._heading = 0.0  # the turn of this scan's beams from ``lidar_angles`` [rad]
         # evenly spread beams (the env's) let each sensed cell find its beam by its bearing
-        self._uniform = count > 1 and bool(np.allclose(
+        # (also what the free-space evidence of slow movers needs)
+        self.uniform = count > 1 and bool(np.allclose(
             np.angle(np.exp(1j * (angles - angles[0] - self._spacing * np.arange(count)))),
             0.0, atol=1e-9))
         self._raster: GridSpec | None = None
@@ -191,7 +192,7 @@ class LidarMapper:
             points, unexplained = scan
         self.newly_confirmed = np.empty(0, dtype=np.intp)
         if grid.sensed_cells.size:
-            if self._uniform:
+            if self.uniform:
                 seen = self._seen_by_bearing(position, ranges)
             else:
                 seen = grid.seen_through(position, directions, ranges, self.keep_before_hit)
