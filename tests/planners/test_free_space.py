@@ -5,14 +5,19 @@ from __future__ import annotations
 
 import math
 
-import gymnasium as gym
 import numpy as np
 import pytest
 
 import iapf_gym  # noqa: F401  (registers the envs)
 from agents.planners.free_space import FreeSpaceMemory
-from agents.planners.iapf import SEEN_MOVING_SCANS, IAPFPolicy, manoeuvre_rollout
+from agents.planners.iapf import (
+    SEEN_MOVING_SCANS,
+    IAPFPolicy,
+    PredictionParams,
+    manoeuvre_rollout,
+)
 from agents.planners.unicycle import DriveLimits, velocity_window
+from tests.planners.helpers import run_episode
 
 BEAMS = 32
 MAX_RANGE = 5.0
@@ -128,36 +133,19 @@ def _slow_crosser(x: float, y: float, angle: float, speed: float) -> dict[str, o
     (10.0, 11.2, -1.25, 0.25), (10.0, 11.6, -1.57, 0.35), (10.0, 12.0, -1.25, 0.35)])
 def test_the_diff_robot_gives_way_to_a_slow_oblique_mover(x: float, y: float, angle: float,
                                                           speed: float) -> None:
-    env = gym.make("IAPF-Nav-Diff-v0")
-    observation, info = env.reset(seed=0, options={"scenario": _slow_crosser(x, y, angle,
-                                                                             speed)})
     policy = IAPFPolicy()
-    policy.reset(info)
-    seen = False
-    for _ in range(600):
-        action, _ = policy.predict(observation, deterministic=True)
-        observation, _, terminated, truncated, info = env.step(action)
-        seen |= bool(policy._moving_tracks)
-        if terminated or truncated:
-            break
-    env.close()
-    assert info["is_success"] and not info["collision"]
-    assert seen  # the free-space evidence flagged the mover
+    episode = run_episode(policy, "IAPF-Nav-Diff-v0",
+                          scenario=_slow_crosser(x, y, angle, speed), max_steps=600)
+    assert episode.success and not episode.collision
+    # the free-space evidence flagged the mover (a flagged track stays for the episode)
+    assert policy._moving_tracks
 
 
 def test_static_unknown_goods_are_never_flagged_as_moving() -> None:
-    env = gym.make("IAPF-Nav-Unknown-Diff-v0")
     for seed in range(3):
-        observation, info = env.reset(seed=seed)
         policy = IAPFPolicy()
-        policy.reset(info)
-        for _ in range(400):
-            action, _ = policy.predict(observation, deterministic=True)
-            observation, _, terminated, truncated, info = env.step(action)
-            if terminated or truncated:
-                break
+        run_episode(policy, "IAPF-Nav-Unknown-Diff-v0", seed=seed, max_steps=400)
         assert policy._moving_tracks == {}, seed
-    env.close()
 
 
 def _inside_a_movers_disk(behind_wall: bool) -> tuple[float, float]:
@@ -197,3 +185,35 @@ def test_the_static_world_keeps_the_robot_from_backing_into_a_wall() -> None:
     another is not), so the robot turns instead; without the static terms it backs off."""
     speed, turn = _inside_a_movers_disk(behind_wall=True)
     assert speed >= 0.0 and abs(turn) > 0.0
+
+
+def _head_on_drive(params: PredictionParams) -> tuple[float, float]:
+    """The (v, w) the diff robot's predictive step takes at 0.5 m/s, facing +x, for a mover
+    2 m ahead coming head-on at 1.5 m/s, the field asking straight on."""
+    from agents.planners.iapf import avoid_predicted_drive
+    from agents.planners.policy import Perception
+    from agents.planners.tracking import TrackedObject
+    from agents.planners.unicycle import DriveCommand
+
+    perception = Perception(np.array((5.0, 5.0)), np.zeros(2), np.full(BEAMS, MAX_RANGE),
+                            np.zeros((BEAMS, 2)), heading=0.0, speed=0.5, turn_rate=0.0)
+    mover = TrackedObject(nearest=np.array((7.0, 5.0)), distance=2.0, radial_speed=-1.5,
+                          beams=[0], age=10, direction=np.array((1.0, 0.0)),
+                          track_velocity=np.array((-1.5, 0.0)), velocity_std=0.0,
+                          center=np.array((7.4, 5.0)), track_id=1)
+    drive = avoid_predicted_drive(perception, DriveCommand(0.6, 0.0), [mover],
+                                  np.empty((0, 3)), np.array((25.0, 20.0)), 0.2,
+                                  DriveLimits(), 0.1, params,
+                                  desired=np.array((1.0, 0.0)))
+    return drive.speed, drive.turn_rate
+
+
+def test_the_diff_step_weighs_contacts_by_its_own_weight() -> None:
+    """The diff robot's manoeuvres keep their 0.5 m / ttc (``drive_ttc_weight``) when the
+    holonomic step's ``ttc_weight`` changes (issue 21's 2 m): the same (v, w) at any
+    ``ttc_weight``, another with another ``drive_ttc_weight``."""
+    default = _head_on_drive(PredictionParams())
+    for weight in (0.5, 8.0):
+        assert _head_on_drive(PredictionParams(ttc_weight=weight)) == default
+    assert (_head_on_drive(PredictionParams(drive_ttc_weight=0.0))
+            != _head_on_drive(PredictionParams(drive_ttc_weight=5.0)))
