@@ -144,6 +144,12 @@ class PPOConfig:
         ``lstm_hidden_size`` units in the actor and in the critic, after the ``net_arch``
         features).
     :param lstm_hidden_size: the recurrent policy's LSTM width.
+    :param action_head: ``"box"`` (stable-baselines3's ``MlpPolicy``: an unbounded Gaussian
+        mean, each component clipped into [-1, 1] when acting) or ``"disk"``
+        (:class:`agents.rl.policies.DiskPolicy`: the mean squashed into the unit disk, keeping
+        its direction; the holonomic robot only). ``"box"`` is the default so that the shipped
+        box models and their records still mean what they say; ``models/ppo.zip`` is a
+        ``"disk"`` model (why: :mod:`agents.rl.policies`).
     :param curriculum: ``"none"`` (each worker keeps its suite) or ``"learnability"``: every
         worker draws the suite of each episode with weight ``p (1 - p)`` (plus a floor), ``p``
         the suite's recent training success (:class:`agents.rl.curriculum.Curriculum`; a
@@ -182,6 +188,7 @@ class PPOConfig:
     algo: str = "ppo"
     lstm_hidden_size: int = 128
     curriculum: str = "none"
+    action_head: str = "box"
 
     def __post_init__(self) -> None:
         # types first (``--set`` gives whatever JSON it reads, or text), then ranges; every
@@ -267,6 +274,12 @@ class PPOConfig:
                                                                              "learnability"):
             raise ValueError(f"curriculum: expected 'none' or 'learnability', got "
                              f"{self.curriculum!r}")
+        if not isinstance(self.action_head, str) or self.action_head not in ("box", "disk"):
+            raise ValueError(f"action_head: expected 'box' or 'disk', got {self.action_head!r}")
+        if self.action_head == "disk" and (self.algo != "ppo" or self.guided):
+            raise ValueError(f"action_head: expected 'disk' with algo='ppo' and guided=False "
+                             f"(the plain PPO policy), got algo={self.algo!r}, "
+                             f"guided={self.guided!r}")
         if self.n_envs > TRAIN_SEED_STRIDE:
             raise ValueError(f"n_envs: expected at most {TRAIN_SEED_STRIDE}, got {self.n_envs}")
 

@@ -46,7 +46,14 @@ def build_model(env: VecEnv, config: PPOConfig, seed: int,
     # seeds; remember the training seeds and put them back
     seeds = list(getattr(_base_venv(env), "_seeds", []))
     algo: Any = PPO
-    policy = "MlpPolicy"
+    policy: Any = "MlpPolicy"
+    if config.action_head == "disk":
+        if diff:
+            raise ValueError("action_head: expected 'box' for the differential-drive robot "
+                             "(its (v, w) action is a box, not a disk), got 'disk'")
+        from agents.rl.policies import DiskPolicy
+
+        policy = DiskPolicy
     if config.algo == "recurrent_ppo":
         from sb3_contrib import RecurrentPPO  # the rl extra
 
