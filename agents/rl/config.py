@@ -38,6 +38,8 @@ TRAIN_SEED_STRIDE = 1_000  # seeds per training run: n_envs may not exceed it
 #: would take the machine's memory; 4096 x 4096 is 64 MiB of weights
 MAX_WIDTH = 4096
 MAX_LAYERS = 16
+#: PPOConfig.action_head's values
+ACTION_HEADS = ("auto", "box", "disk")
 #: |log_std_init| at most: exp(20) is already 5e8 times the action range
 MAX_LOG_STD = 20.0
 
@@ -145,11 +147,12 @@ class PPOConfig:
         features).
     :param lstm_hidden_size: the recurrent policy's LSTM width.
     :param action_head: ``"box"`` (stable-baselines3's ``MlpPolicy``: an unbounded Gaussian
-        mean, each component clipped into [-1, 1] when acting) or ``"disk"``
+        mean, each component clipped into [-1, 1] when acting), ``"disk"``
         (:class:`agents.rl.policies.DiskPolicy`: the mean squashed into the unit disk, keeping
-        its direction; the holonomic robot only). ``"box"`` is the default so that the shipped
-        box models and their records still mean what they say; ``models/ppo.zip`` is a
-        ``"disk"`` model (why: :mod:`agents.rl.policies`).
+        its direction; plain PPO on the holonomic robot only) or ``"auto"``, the default:
+        ``"disk"`` where it applies, else ``"box"`` (:meth:`resolve_action_head`; training
+        records the head it used). The disk head keeps the direction that the box head's clip
+        loses once the mean leaves the box (why, and what it measured: :mod:`agents.rl.policies`).
     :param curriculum: ``"none"`` (each worker keeps its suite) or ``"learnability"``: every
         worker draws the suite of each episode with weight ``p (1 - p)`` (plus a floor), ``p``
         the suite's recent training success (:class:`agents.rl.curriculum.Curriculum`; a
@@ -188,7 +191,7 @@ class PPOConfig:
     algo: str = "ppo"
     lstm_hidden_size: int = 128
     curriculum: str = "none"
-    action_head: str = "box"
+    action_head: str = "auto"
 
     def __post_init__(self) -> None:
         # types first (``--set`` gives whatever JSON it reads, or text), then ranges; every
@@ -274,14 +277,31 @@ class PPOConfig:
                                                                              "learnability"):
             raise ValueError(f"curriculum: expected 'none' or 'learnability', got "
                              f"{self.curriculum!r}")
-        if not isinstance(self.action_head, str) or self.action_head not in ("box", "disk"):
-            raise ValueError(f"action_head: expected 'box' or 'disk', got {self.action_head!r}")
+        if not isinstance(self.action_head, str) or self.action_head not in ACTION_HEADS:
+            raise ValueError(f"action_head: expected 'auto', 'box' or 'disk', got "
+                             f"{self.action_head!r}")
         if self.action_head == "disk" and (self.algo != "ppo" or self.guided):
             raise ValueError(f"action_head: expected 'disk' with algo='ppo' and guided=False "
                              f"(the plain PPO policy), got algo={self.algo!r}, "
                              f"guided={self.guided!r}")
         if self.n_envs > TRAIN_SEED_STRIDE:
             raise ValueError(f"n_envs: expected at most {TRAIN_SEED_STRIDE}, got {self.n_envs}")
+
+    def resolve_action_head(self, diff: bool = False) -> PPOConfig:
+        """This config with ``action_head`` ``"auto"`` made concrete: ``"disk"`` for plain
+        PPO (``algo="ppo"``, not guided) on the holonomic robot, else ``"box"``.
+
+        :param diff: the run's envs have the differential-drive robot, whose (v, w) action
+            is a box, not a disk.
+        :raises ValueError: ``"disk"`` asked for the differential-drive robot.
+        """
+        if self.action_head == "disk" and diff:
+            raise ValueError("action_head: expected 'box' or 'auto' for the differential-drive "
+                             "robot (its (v, w) action is a box, not a disk), got 'disk'")
+        if self.action_head != "auto":
+            return self
+        plain = self.algo == "ppo" and not self.guided and not diff
+        return self.replace(action_head="disk" if plain else "box")
 
     def replace(self, **changes: Any) -> PPOConfig:
         """A copy with ``changes``; an unknown key is an error that names it."""

@@ -47,10 +47,7 @@ def build_model(env: VecEnv, config: PPOConfig, seed: int,
     seeds = list(getattr(_base_venv(env), "_seeds", []))
     algo: Any = PPO
     policy: Any = "MlpPolicy"
-    if config.action_head == "disk":
-        if diff:
-            raise ValueError("action_head: expected 'box' for the differential-drive robot "
-                             "(its (v, w) action is a box, not a disk), got 'disk'")
+    if config.resolve_action_head(diff).action_head == "disk":
         from agents.rl.policies import DiskPolicy
 
         policy = DiskPolicy

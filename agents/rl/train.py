@@ -138,6 +138,8 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000,
                       "them missing; training without a progress bar", stacklevel=2)
         progress_bar = False
 
+    # the record names the head used, not "auto"
+    config = config.resolve_action_head(is_diff((name for name, _ in mixture), env_kwargs))
     label = mixture_label(mixture)
     venv: VecEnv = make_vec_env(mixture, n_envs, seed, vec_env, config, guide_params,
                                 env_kwargs)

@@ -77,9 +77,9 @@ def test_the_disk_head_refuses_another_action_space() -> None:
         PPO(DiskPolicy, env, device="cpu")
 
 
-def test_training_with_the_disk_head_saves_it(tmp_path: Path) -> None:
+def test_a_default_training_uses_the_disk_head_and_records_it(tmp_path: Path) -> None:
     result = train_ppo(ENV_ID, timesteps=512, n_envs=2, seed=0, out=tmp_path / "disk.zip",
-                       vec_env="dummy", config=TINY.replace(action_head="disk"),
+                       vec_env="dummy", config=TINY,
                        progress_bar=False, tensorboard_log=None, evaluate=False)
     model = load_ppo(result.path)
     assert isinstance(model.policy, DiskPolicy)
@@ -91,7 +91,7 @@ def test_training_with_the_disk_head_saves_it(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(("changes", "message"), [
-    ({"action_head": "circle"}, "action_head: expected 'box' or 'disk', got 'circle'"),
+    ({"action_head": "circle"}, "action_head: expected 'auto', 'box' or 'disk', got 'circle'"),
     ({"action_head": "disk", "algo": "recurrent_ppo"}, "expected 'disk' with algo='ppo'"),
     ({"action_head": "disk", "guided": True}, "guided=False"),
 ])
@@ -100,8 +100,25 @@ def test_bad_action_heads_are_clear_errors(changes: dict, message: str) -> None:
         PPOConfig(**changes)
 
 
+def test_auto_picks_the_disk_for_plain_holonomic_ppo_only() -> None:
+    assert PPOConfig().action_head == "auto"
+    assert PPOConfig().resolve_action_head().action_head == "disk"
+    assert PPOConfig().resolve_action_head(diff=True).action_head == "box"
+    assert PPOConfig(guided=True).resolve_action_head().action_head == "box"
+    assert PPOConfig(algo="recurrent_ppo").resolve_action_head().action_head == "box"
+    assert PPOConfig(action_head="box").resolve_action_head().action_head == "box"
+
+
+def test_a_default_diff_training_keeps_the_box_head(tmp_path: Path) -> None:
+    result = train_ppo("IAPF-Nav-Diff-v0", timesteps=256, n_envs=2, seed=0,
+                       out=tmp_path / "diff.zip", vec_env="dummy", config=TINY,
+                       progress_bar=False, tensorboard_log=None, evaluate=False)
+    assert type(load_ppo(result.path).policy).__name__ == "ActorCriticPolicy"
+    assert result.config["action_head"] == "box"
+
+
 def test_the_disk_head_is_refused_for_the_diff_robot(tmp_path: Path) -> None:
-    with pytest.raises(ValueError, match="expected 'box' for the differential-drive robot"):
+    with pytest.raises(ValueError, match="expected 'box' or 'auto' for the differential-drive"):
         train_ppo("IAPF-Nav-Diff-v0", timesteps=256, n_envs=2, seed=0,
                   out=tmp_path / "diff.zip", vec_env="dummy",
                   config=TINY.replace(action_head="disk"), progress_bar=False,
