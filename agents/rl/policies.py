@@ -6,14 +6,14 @@ env caps at 1, so the distinct commands are the unit disk. SB3's ``MlpPolicy`` l
 unbounded and clips each component into the box. A mean that drifts past 1 (nothing in PPO's
 loss holds it back) loses its direction to the clip: ``(3, 1)`` and ``(1.2, 1.1)`` both drive
 at 45 degrees, and small changes of the network's output change nothing, so no gradient can
-teach a small turn or a slower speed. Measured on ``models/ppo.zip`` (the box head): its mean
-lies outside the box on 95% of Clutter steps (median norm 2.0), so it drives at full speed in
-one of eight directions, and its Clutter collisions are full-speed runs into an obstacle seen
-for several steps.
+teach a small turn or a slower speed. Measured on the box-head ``models/ppo.zip`` of issue 16's
+first two stages: its mean lay outside the box on 95% of Clutter steps (median norm 2.0), so it
+drove at full speed in one of eight directions, and its Clutter collisions were full-speed runs
+into an obstacle seen for several steps.
 
 :class:`DiskPolicy` keeps the network and the distribution and changes one line: the mean is
 ``u tanh(|u|) / |u|`` of the network's output ``u``, which keeps ``u``'s direction, lies
-inside the unit disk, and has a gradient everywhere (so the policy can learn to slow down).
+inside the unit disk, and has a gradient everywhere (so a lower speed can be learned too).
 Its parameters are those of ``MlpPolicy``, so a box-head model's weights load into it
 (``iapf-nav train --init``); at the box model's typical ``|u| = 2`` the squashed speed is 0.96.
 
@@ -25,6 +25,7 @@ from __future__ import annotations
 import torch
 from stable_baselines3.common.distributions import DiagGaussianDistribution, Distribution
 from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.type_aliases import Schedule
 
 __all__ = ["DiskPolicy", "disk_squash"]
 
@@ -48,7 +49,7 @@ class DiskPolicy(ActorCriticPolicy):
         diagonal Gaussian (``use_sde``).
     """
 
-    def _build(self, lr_schedule) -> None:  # type: ignore[no-untyped-def]
+    def _build(self, lr_schedule: Schedule) -> None:
         shape = self.action_space.shape
         if shape != (2,):
             raise ValueError(f"DiskPolicy: expected a 2-D action (vx, vy), got an action space "
