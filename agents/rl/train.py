@@ -138,8 +138,9 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000,
                       "them missing; training without a progress bar", stacklevel=2)
         progress_bar = False
 
+    diff = is_diff((name for name, _ in mixture), env_kwargs)
     # the record names the head used, not "auto"
-    config = config.resolve_action_head(is_diff((name for name, _ in mixture), env_kwargs))
+    config = config.resolve_action_head(diff)
     label = mixture_label(mixture)
     venv: VecEnv = make_vec_env(mixture, n_envs, seed, vec_env, config, guide_params,
                                 env_kwargs)
@@ -168,8 +169,7 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000,
         callbacks.append(limit)
     start = time.perf_counter()
     try:
-        model = build_model(venv, config, seed, tensorboard_log, verbose,
-                            diff=is_diff((name for name, _ in mixture), env_kwargs))
+        model = build_model(venv, config, seed, tensorboard_log, verbose, diff=diff)
         if init is not None:
             try:
                 model.set_parameters(str(init), exact_match=True, device="cpu")
