@@ -126,6 +126,14 @@ class PPOConfig:
         before it costs a collision, without making narrow gaps unattractive. Training only,
         like ``collision_weight``.
     :param proximity_margin: [m] the clearance below which the proximity penalty applies.
+    :param approach_weight: a per-step penalty on the speed toward near returns,
+        ``approach_weight * max_i(max(0, v . u_i) * (1 - clearance_i / approach_margin))``
+        over the beams ``i`` (velocity ``v`` over the top speed, beam direction ``u_i``;
+        :func:`agents.rl.vec.approach_penalty`), 0 (the default) to turn it off. The
+        proximity term charges a close pass the same at any speed; this one charges driving
+        at an obstacle, the way the trained policy's remaining Clutter collisions happen (at
+        full speed, the nearest return closing for several steps). Training only.
+    :param approach_margin: [m] the clearance below which the approach penalty applies.
     :param robot_radius: [m] the robot's radius (IAPF-Nav's 0.2), subtracted from the lidar
         range to give the clearance.
     :param lidar_scale: [m] the lidar range per observation unit (IAPF-Nav's ``obs[4:]`` is
@@ -182,6 +190,8 @@ class PPOConfig:
     collision_weight: float = -30.0
     proximity_weight: float = 0.05
     proximity_margin: float = 0.3
+    approach_weight: float = 0.0
+    approach_margin: float = 0.6
     robot_radius: float = 0.2
     lidar_scale: float = 5.0
     guided: bool = False
@@ -204,7 +214,8 @@ class PPOConfig:
                 raise ValueError(f"{name}: expected a positive integer, got {value!r}")
         floats = ("learning_rate", "gamma", "gae_lambda", "clip_range", "ent_coef", "vf_coef",
                   "max_grad_norm", "log_std_init", "collision_weight", "proximity_weight",
-                  "proximity_margin", "robot_radius", "lidar_scale")
+                  "proximity_margin", "approach_weight", "approach_margin", "robot_radius",
+                  "lidar_scale")
         for name in floats:
             if not _finite(getattr(self, name)):
                 raise ValueError(f"{name}: expected a finite number, got "
@@ -225,10 +236,11 @@ class PPOConfig:
                 raise ValueError(f"{name}: expected a number in (0, 1], got {value!r}")
         if not self.ent_coef >= 0:
             raise ValueError(f"ent_coef: expected a non-negative number, got {self.ent_coef!r}")
-        if self.proximity_weight < 0:
-            raise ValueError(f"proximity_weight: expected a non-negative number, got "
-                             f"{self.proximity_weight!r}")
-        for name in ("proximity_margin", "lidar_scale"):
+        for name in ("proximity_weight", "approach_weight"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name}: expected a non-negative number, got "
+                                 f"{getattr(self, name)!r}")
+        for name in ("proximity_margin", "approach_margin", "lidar_scale"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name}: expected a positive number, got "
                                  f"{getattr(self, name)!r}")

@@ -60,11 +60,12 @@ def _env_factory(env_id: str, config: PPOConfig | None = None,
             return gym.make(env_id, **kwargs)
         env = gym.make(env_id, **kwargs, reward_weights=iapf_gym.RewardWeights(
             collision=config.collision_weight))
-        if config.proximity_weight > 0:
+        if config.proximity_weight > 0 or config.approach_weight > 0:
             env = ProximityPenalty(env, config.proximity_weight, config.proximity_margin,
                                    config.robot_radius, config.lidar_scale,
                                    lidar_start(env.observation_space.shape[0],
-                                               env.unwrapped.lidar.config.n_beams))
+                                               env.unwrapped.lidar.config.n_beams),
+                                   config.approach_weight, config.approach_margin)
         if config.guided:
             env = GuidedObservation(env, guide_params, config.residual,
                                     ShieldParams() if config.shield else None)
@@ -179,9 +180,10 @@ def _native_vec_env(env_ids: Sequence[str], config: PPOConfig | None,
     vector = IAPFNavVectorEnv(len(env_ids), autoreset_mode=AutoresetMode.SAME_STEP,
                               **{**kwargs, "scenario": scenario})
     venv: VecEnv = NativeVecEnv(vector)
-    if config is not None and config.proximity_weight > 0:
+    if config is not None and (config.proximity_weight > 0 or config.approach_weight > 0):
         venv = VecProximityPenalty(venv, config.proximity_weight, config.proximity_margin,
                                    config.robot_radius, config.lidar_scale,
                                    lidar_start(vector.single_observation_space.shape[0],
-                                               vector.lidar.config.n_beams))
+                                               vector.lidar.config.n_beams),
+                                   config.approach_weight, config.approach_margin)
     return venv

@@ -11,8 +11,8 @@ env in ``AutoresetMode.SAME_STEP`` (``gym.make_vec(..., autoreset_mode=Autoreset
 :func:`agents.rl.envs.make_vec_env` asks for it) and only re-labels its arrays.
 
 :class:`VecProximityPenalty` is the training-time proximity shaping of
-:class:`agents.rl.ppo.ProximityPenalty` on a whole batch, by the same
-:func:`proximity_penalty`.
+:class:`agents.rl.shaping.ProximityPenalty` on a whole batch, by the same
+:func:`proximity_penalty` and :func:`approach_penalty`.
 
 This module imports stable-baselines3; import it lazily (the ``rl`` extra).
 """
@@ -175,29 +175,66 @@ def proximity_penalty(nearest_range: Any, weight: float, margin: float, robot_ra
     return weight * np.maximum(0.0, 1.0 - np.maximum(clearance, 0.0) / margin)
 
 
-def check_proximity_args(owner: str, weight: float, margin: float, lidar_scale: float) -> None:
+def approach_penalty(observations: np.ndarray, lidar_start: int, weight: float,
+                     margin: float, robot_radius: float, lidar_scale: float) -> np.ndarray:
+    """The closing-speed term, per row of ``observations`` (shape ``(n, size)``):
+    ``weight * max_i(max(0, v . u_i) * max(0, 1 - clearance_i / margin))``.
+
+    ``v`` is the robot's velocity over its top speed as the observation gives it (entries 2-3,
+    world frame, for the holonomic robot; entry 2 along the heading for the diff robot, whose
+    lidar starts at 6 and is in its own frame), ``u_i`` the unit vector of beam ``i`` (the
+    angle ``2 pi i / n_beams`` in the lidar's frame) and ``clearance_i`` its range
+    (``observation[lidar_start + i] * lidar_scale``) minus ``robot_radius``. Zero while the
+    robot stands, moves away from or along every near return; largest at full speed straight
+    at a surface closer than ``margin``. The proximity term alone charges a close pass the same
+    at any speed and heading; this one charges what leads to a collision.
+    """
+    observations = np.asarray(observations, dtype=np.float64)
+    ranges = observations[:, lidar_start:]
+    n_beams = ranges.shape[1]
+    angles = 2.0 * np.pi * np.arange(n_beams) / n_beams
+    vx = observations[:, 2]
+    vy = observations[:, 3] if lidar_start == 4 else np.zeros_like(vx)
+    closing = np.maximum(0.0, vx[:, None] * np.cos(angles) + vy[:, None] * np.sin(angles))
+    clearance = np.maximum(ranges * lidar_scale - robot_radius, 0.0)
+    nearness = np.maximum(0.0, 1.0 - clearance / margin)
+    return weight * (closing * nearness).max(axis=1)
+
+
+def check_proximity_args(owner: str, weight: float, margin: float, lidar_scale: float,
+                         approach_weight: float = 0.0, approach_margin: float = 0.6) -> None:
     """The shaping's parameters, as both proximity wrappers accept them (``owner`` names the
     wrapper in the error)."""
-    if weight < 0 or margin <= 0 or lidar_scale <= 0:
-        raise ValueError(f"{owner}: expected weight >= 0, margin > 0 and lidar_scale > 0, got "
-                         f"{weight}, {margin}, {lidar_scale}")
+    values = (weight, margin, lidar_scale, approach_weight, approach_margin)
+    if (not all(np.isfinite(v) for v in values) or weight < 0 or margin <= 0
+            or lidar_scale <= 0 or approach_weight < 0 or approach_margin <= 0):
+        raise ValueError(f"{owner}: expected weight >= 0, margin > 0, lidar_scale > 0, "
+                         f"approach_weight >= 0 and approach_margin > 0 (all finite), got "
+                         f"{weight}, {margin}, {lidar_scale}, {approach_weight}, "
+                         f"{approach_margin}")
 
 
 class VecProximityPenalty(VecEnvWrapper):
-    """:class:`agents.rl.ppo.ProximityPenalty` for a whole ``VecEnv``: the penalty of each
+    """:class:`agents.rl.shaping.ProximityPenalty` for a whole ``VecEnv``: the penalty of each
     env's step, from the observation that step ended on (the terminal one for a finished
-    episode), is subtracted from its reward and reported as ``infos[i]["proximity_penalty"]``.
+    episode), is subtracted from its reward and reported as ``infos[i]["proximity_penalty"]``
+    (the closing-speed part, with ``approach_weight > 0``, also as
+    ``infos[i]["approach_penalty"]``).
     """
 
     def __init__(self, venv: VecEnv, weight: float, margin: float = 0.3,
                  robot_radius: float = 0.2, lidar_scale: float = 5.0,
-                 lidar_start: int = 4) -> None:
+                 lidar_start: int = 4, approach_weight: float = 0.0,
+                 approach_margin: float = 0.6) -> None:
         super().__init__(venv)
-        check_proximity_args("VecProximityPenalty", weight, margin, lidar_scale)
+        check_proximity_args("VecProximityPenalty", weight, margin, lidar_scale,
+                             approach_weight, approach_margin)
         self.weight = float(weight)
         self.margin = float(margin)
         self.robot_radius = float(robot_radius)
         self.lidar_scale = float(lidar_scale)
+        self.approach_weight = float(approach_weight)
+        self.approach_margin = float(approach_margin)
         if isinstance(lidar_start, bool) or not isinstance(lidar_start, int) \
                 or lidar_start < 0:
             raise ValueError(f"VecProximityPenalty: expected lidar_start a non-negative "
@@ -217,6 +254,13 @@ class VecProximityPenalty(VecEnvWrapper):
         nearest = ended[:, self.lidar_start:].min(axis=1).astype(np.float64)
         penalty = proximity_penalty(nearest, self.weight, self.margin, self.robot_radius,
                                     self.lidar_scale)
+        if self.approach_weight > 0:
+            approach = approach_penalty(ended, self.lidar_start, self.approach_weight,
+                                        self.approach_margin, self.robot_radius,
+                                        self.lidar_scale)
+            for info, value in zip(infos, approach.tolist(), strict=True):
+                info["approach_penalty"] = value
+            penalty = penalty + approach
         for info, value in zip(infos, penalty.tolist(), strict=True):
             info["proximity_penalty"] = value
         return observations, (rewards - penalty).astype(np.float32), dones, infos

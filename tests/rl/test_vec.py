@@ -14,7 +14,7 @@ from agents.rl.envs import make_vec_env
 from agents.rl.loading import load_ppo
 from agents.rl.shaping import ProximityPenalty
 from agents.rl.train import train_ppo
-from agents.rl.vec import NativeVecEnv, VecProximityPenalty
+from agents.rl.vec import NativeVecEnv, VecProximityPenalty, approach_penalty
 from iapf_gym.vector import IAPFNavVectorEnv
 
 SAME = AutoresetMode.SAME_STEP  # stable-baselines3's autoreset, which NativeVecEnv needs
@@ -132,6 +132,85 @@ def test_vector_proximity_penalty_equals_the_single_env_wrapper() -> None:
                                                               abs=1e-12)
             penalised += expected["proximity_penalty"] > 0
     assert penalised > 0
+
+
+def _holonomic(velocity: tuple[float, float], ranges: dict[int, float]) -> np.ndarray:
+    """A holonomic observation: the velocity over top speed, 32 beams at 1 (no return) but
+    ``ranges`` (beam -> metres)."""
+    observation = np.ones((1, 36))
+    observation[0, 2:4] = velocity
+    for beam, metres in ranges.items():
+        observation[0, 4 + beam] = metres / 5.0
+    return observation
+
+
+@pytest.mark.parametrize(("velocity", "ranges", "expected"), [
+    ((1.0, 0.0), {0: 0.4}, 0.3 * (1 - 0.2 / 0.6)),  # full speed straight at it
+    ((0.5, 0.0), {0: 0.4}, 0.15 * (1 - 0.2 / 0.6)),  # half the speed, half the charge
+    ((0.0, 1.0), {0: 0.4}, 0.0),  # along the surface: a pass, not an approach
+    ((-1.0, 0.0), {0: 0.4}, 0.0),  # moving away
+    ((1.0, 0.0), {0: 0.9}, 0.0),  # clearance 0.7 m, beyond the margin
+    ((0.0, 0.0), {0: 0.2}, 0.0),  # touching, at rest
+    # beam 4 is at 45 degrees: the speed toward it is cos(45) of the speed
+    ((1.0, 0.0), {4: 0.35}, 0.3 * np.cos(np.pi / 4) * (1 - 0.15 / 0.6)),
+    # the worst beam counts, not the nearest: 0.3 m behind is harmless, 0.5 m ahead is not
+    ((1.0, 0.0), {16: 0.3, 0: 0.5}, 0.3 * (1 - 0.3 / 0.6)),
+])
+def test_approach_penalty_charges_the_speed_toward_near_returns(
+        velocity: tuple[float, float], ranges: dict[int, float], expected: float) -> None:
+    value = approach_penalty(_holonomic(velocity, ranges), 4, 0.3, 0.6, 0.2, 5.0)
+    assert value.shape == (1,)
+    assert value[0] == pytest.approx(expected, abs=1e-9)
+
+
+def test_approach_penalty_reads_the_diff_robots_forward_speed_only() -> None:
+    observation = np.ones((1, 38))
+    observation[0, 2:6] = [1.0, 0.9, 1.0, 0.0]  # v, w, cos, sin: w and heading do not count
+    observation[0, 6 + 8] = 0.4 / 5.0  # beam 8: 90 degrees to the left, in the robot frame
+    assert approach_penalty(observation, 6, 0.3, 0.6, 0.2, 5.0)[0] == pytest.approx(0.0)
+    observation[0, 6 + 0] = 0.4 / 5.0  # beam 0: straight ahead
+    assert approach_penalty(observation, 6, 0.3, 0.6, 0.2, 5.0)[0] == pytest.approx(0.2)
+
+
+def test_vector_approach_penalty_equals_the_single_env_wrapper() -> None:
+    kwargs = {"approach_weight": 0.3, "approach_margin": 0.6}
+    native = VecProximityPenalty(NativeVecEnv(IAPFNavVectorEnv(2, autoreset_mode=SAME)),
+                                 0.0, 0.3, **kwargs)
+    dummy = DummyVecEnv([lambda: ProximityPenalty(gym.make(ENV_ID), 0.0, 0.3, **kwargs)
+                         for _ in range(2)])
+    native.seed(8)
+    dummy.seed(8)
+    native.reset()
+    dummy.reset()
+    charged = 0
+    for actions in _random_actions(600, 2, seed=2):
+        mine, theirs = native.step(actions), dummy.step(actions)
+        np.testing.assert_allclose(mine[1], theirs[1], rtol=0, atol=1e-6)
+        for info, expected in zip(mine[3], theirs[3], strict=True):
+            assert info["approach_penalty"] == pytest.approx(expected["approach_penalty"],
+                                                             abs=1e-12)
+            # the proximity weight is 0: the whole penalty is the approach term
+            assert info["proximity_penalty"] == info["approach_penalty"]
+            charged += expected["approach_penalty"] > 0
+    assert charged > 0
+
+
+def test_the_approach_term_alone_turns_the_shaping_on_and_is_off_by_default() -> None:
+    plain = make_vec_env(ENV_ID, 2, seed=0, config=PPOConfig(proximity_weight=0.0))
+    assert isinstance(plain.venv, NativeVecEnv)
+    shaped = make_vec_env(ENV_ID, 2, seed=0, config=PPOConfig(
+        proximity_weight=0.0, approach_weight=0.3, approach_margin=0.8))
+    assert isinstance(shaped.venv, VecProximityPenalty)
+    assert (shaped.venv.approach_weight, shaped.venv.approach_margin) == (0.3, 0.8)
+    default = make_vec_env(ENV_ID, 2, seed=0, config=PPOConfig())
+    default.reset()
+    _, _, _, infos = default.step(np.zeros((2, 2), dtype=np.float32))
+    assert "approach_penalty" not in infos[0]  # off: the rewards are as before, bit for bit
+    for bad in ({"approach_weight": -0.1}, {"approach_margin": 0.0}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            PPOConfig(**bad)
+    with pytest.raises(ValueError, match="approach_margin > 0"):
+        ProximityPenalty(gym.make(ENV_ID), 0.0, 0.3, approach_weight=0.3, approach_margin=-1)
 
 
 def test_make_vec_env_native_is_the_default_and_refuses_other_envs() -> None:
