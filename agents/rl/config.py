@@ -104,6 +104,12 @@ class PPOConfig:
         observation inside the policy (:class:`agents.rl.features.GoalFeatures`): the raw goal
         offset is divided by the world's size, so 0.3 m of goal tolerance is 0.012 in
         observation units, too small for an MLP to resolve the direction near the goal.
+    :param near_range: [m] with a positive value (and ``goal_features``), the policy also sees
+        each beam's nearness ``max(0, 1 - clearance / near_range)``
+        (:class:`agents.rl.features.GoalFeatures`): the raw ranges are over 5 m and show the
+        last 0.3 m before a touch as 0.06 of an input. 0 (the default): off. ``--init`` from a
+        model without them keeps its function: the new inputs' first-layer weights start at 0
+        (:func:`agents.rl.graft.graft_parameters`).
     :param world_size: [m] the world size the features extractor assumes to turn the
         observation's goal offset back into metres (the paper's 25 x 20).
     :param torch_threads: torch intra-op threads in the training process. 1: the env workers
@@ -182,6 +188,7 @@ class PPOConfig:
     activation: str = "tanh"
     normalize_reward: bool = True
     goal_features: bool = True
+    near_range: float = 0.0
     world_size: tuple[float, float] = (25.0, 20.0)
     torch_threads: int = 1
     n_envs: int = 256
@@ -214,8 +221,8 @@ class PPOConfig:
                 raise ValueError(f"{name}: expected a positive integer, got {value!r}")
         floats = ("learning_rate", "gamma", "gae_lambda", "clip_range", "ent_coef", "vf_coef",
                   "max_grad_norm", "log_std_init", "collision_weight", "proximity_weight",
-                  "proximity_margin", "approach_weight", "approach_margin", "robot_radius",
-                  "lidar_scale")
+                  "proximity_margin", "approach_weight", "approach_margin", "near_range",
+                  "robot_radius", "lidar_scale")
         for name in floats:
             if not _finite(getattr(self, name)):
                 raise ValueError(f"{name}: expected a finite number, got "
@@ -236,7 +243,10 @@ class PPOConfig:
                 raise ValueError(f"{name}: expected a number in (0, 1], got {value!r}")
         if not self.ent_coef >= 0:
             raise ValueError(f"ent_coef: expected a non-negative number, got {self.ent_coef!r}")
-        for name in ("proximity_weight", "approach_weight"):
+        if self.near_range > 0 and not self.goal_features:
+            raise ValueError("near_range: expected goal_features=True (the nearness is part of "
+                             "its features extractor), got goal_features=False")
+        for name in ("proximity_weight", "approach_weight", "near_range"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name}: expected a non-negative number, got "
                                  f"{getattr(self, name)!r}")

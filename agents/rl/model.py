@@ -42,6 +42,10 @@ def build_model(env: VecEnv, config: PPOConfig, seed: int,
         if config.frame_stack > 1:  # the goal features of the newest frame
             policy_kwargs["features_extractor_kwargs"]["frame_size"] = int(
                 env.observation_space.shape[0]) // config.frame_stack
+        if config.near_range > 0:
+            policy_kwargs["features_extractor_kwargs"].update(
+                near_range=config.near_range, lidar_start=6 if diff else 4,
+                lidar_scale=config.lidar_scale, robot_radius=config.robot_radius)
     # PPO(seed=...) re-seeds the env with seed + i, which would put the workers on the test
     # seeds; remember the training seeds and put them back
     seeds = list(getattr(_base_venv(env), "_seeds", []))

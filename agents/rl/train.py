@@ -172,7 +172,7 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000,
         model = build_model(venv, config, seed, tensorboard_log, verbose, diff=diff)
         if init is not None:
             try:
-                model.set_parameters(str(init), exact_match=True, device="cpu")
+                _load_init(model, init, config.near_range)
             except Exception as error:  # a different network fails in many ways
                 raise ValueError(f"init: expected a model with this run's network, got "
                                  f"{init} that does not fit ({type(error).__name__}: "
@@ -226,6 +226,21 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000,
                                        f"training record {record} ({error.strerror or error}); "
                                        f"the old record, if any, is kept") from None
     return result
+
+
+def _load_init(model: Any, init: Path, near_range: float) -> None:
+    """``init``'s weights (and optimiser) into ``model``; a model without the near-range
+    features starting a run with them is grafted (:func:`agents.rl.graft.graft_parameters`)."""
+    from agents.rl.graft import graft_parameters, saved_near_range
+
+    saved = saved_near_range(init)
+    if near_range > 0 and saved == 0:
+        graft_parameters(model, init)
+        return
+    if saved != near_range:
+        raise ValueError(f"near_range {near_range:g}: expected a model with the same near "
+                         f"features, got one with near_range {saved:g}")
+    model.set_parameters(str(init), exact_match=True, device="cpu")
 
 
 def _first_line(error: BaseException, limit: int = 200) -> str:
