@@ -124,6 +124,10 @@ class PPOConfig:
         -10). -30: with -10 the first model (1.9M steps) collided in 6.5% of the test
         episodes; a collision then cost hardly more than the goal gains, so cutting corners
         paid. Training only: every evaluation uses the unmodified env and its reward.
+    :param time_weight: the time term of the *training* envs' reward (per step; the env's own
+        is -0.01). With gamma 0.995 a step's -0.01 is worth -2 over the horizon, a fifth of the
+        goal: a memoryless policy circling in a pocket of Clutter loses little by it, while a
+        tight gap costs proximity penalties, so it learns to circle. Training only.
     :param proximity_weight: a per-step penalty ``proximity_weight * (1 - clearance /
         proximity_margin)`` while the clearance (nearest lidar range minus
         ``robot_radius``) is under ``proximity_margin``
@@ -195,6 +199,7 @@ class PPOConfig:
     eval_freq: int = 2_000_000
     eval_episodes: int = 50
     collision_weight: float = -30.0
+    time_weight: float = -0.01
     proximity_weight: float = 0.05
     proximity_margin: float = 0.3
     approach_weight: float = 0.0
@@ -220,9 +225,9 @@ class PPOConfig:
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"{name}: expected a positive integer, got {value!r}")
         floats = ("learning_rate", "gamma", "gae_lambda", "clip_range", "ent_coef", "vf_coef",
-                  "max_grad_norm", "log_std_init", "collision_weight", "proximity_weight",
-                  "proximity_margin", "approach_weight", "approach_margin", "near_range",
-                  "robot_radius", "lidar_scale")
+                  "max_grad_norm", "log_std_init", "collision_weight", "time_weight",
+                  "proximity_weight", "proximity_margin", "approach_weight", "approach_margin",
+                  "near_range", "robot_radius", "lidar_scale")
         for name in floats:
             if not _finite(getattr(self, name)):
                 raise ValueError(f"{name}: expected a finite number, got "
@@ -243,6 +248,9 @@ class PPOConfig:
                 raise ValueError(f"{name}: expected a number in (0, 1], got {value!r}")
         if not self.ent_coef >= 0:
             raise ValueError(f"ent_coef: expected a non-negative number, got {self.ent_coef!r}")
+        if self.time_weight > 0:
+            raise ValueError(f"time_weight: expected a number <= 0 (a reward for time would pay "
+                             f"for stalling), got {self.time_weight!r}")
         if self.near_range > 0 and not self.goal_features:
             raise ValueError("near_range: expected goal_features=True (the nearness is part of "
                              "its features extractor), got goal_features=False")

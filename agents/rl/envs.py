@@ -59,7 +59,7 @@ def _env_factory(env_id: str, config: PPOConfig | None = None,
         if config is None:
             return gym.make(env_id, **kwargs)
         env = gym.make(env_id, **kwargs, reward_weights=iapf_gym.RewardWeights(
-            collision=config.collision_weight))
+            collision=config.collision_weight, time=config.time_weight))
         if config.proximity_weight > 0 or config.approach_weight > 0:
             env = ProximityPenalty(env, config.proximity_weight, config.proximity_margin,
                                    config.robot_radius, config.lidar_scale,
@@ -92,8 +92,9 @@ def make_vec_env(env_id: EnvSpec, n_envs: int, seed: int, vec_env: str = "native
     :param vec_env: ``"native"`` (the env's own vector env, one process, batched; IAPF-Nav
         ids only), ``"dummy"`` (single envs in this process) or ``"subproc"`` (a process per
         env).
-    :param config: its reward shaping (``collision_weight``, ``proximity_*``) is applied to
-        these training envs; ``None``: the unmodified env. Evaluation never uses it.
+    :param config: its reward shaping (``collision_weight``, ``time_weight``, ``proximity_*``,
+        ``approach_*``) is applied to these training envs; ``None``: the unmodified env.
+        Evaluation never uses it.
     :param env_kwargs: passed to every env, on top of each id's registered kwargs
         (``sensor_noise``, ``kinematics``, ...: ``iapf-nav train --env-kwarg``)."""
     if vec_env not in VEC_ENV_KINDS:
@@ -176,7 +177,8 @@ def _native_vec_env(env_ids: Sequence[str], config: PPOConfig | None,
     scenario: Any = by_id[env_ids[0]] if len(by_id) == 1 else [by_id[i] for i in env_ids]
     kwargs.update(env_kwargs or {})
     if config is not None:
-        kwargs["reward_weights"] = iapf_gym.RewardWeights(collision=config.collision_weight)
+        kwargs["reward_weights"] = iapf_gym.RewardWeights(collision=config.collision_weight,
+                                                          time=config.time_weight)
     vector = IAPFNavVectorEnv(len(env_ids), autoreset_mode=AutoresetMode.SAME_STEP,
                               **{**kwargs, "scenario": scenario})
     venv: VecEnv = NativeVecEnv(vector)

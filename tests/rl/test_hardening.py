@@ -435,9 +435,9 @@ def test_init_with_a_foreign_model_is_one_line(
 
 def test_each_config_float_must_be_finite() -> None:
     floats = ("learning_rate", "gamma", "gae_lambda", "clip_range", "ent_coef", "vf_coef",
-              "max_grad_norm", "log_std_init", "collision_weight", "proximity_weight",
-              "proximity_margin", "approach_weight", "approach_margin", "near_range",
-              "robot_radius", "lidar_scale")
+              "max_grad_norm", "log_std_init", "collision_weight", "time_weight",
+              "proximity_weight", "proximity_margin", "approach_weight", "approach_margin",
+              "near_range", "robot_radius", "lidar_scale")
     for name in floats:
         for value in (float("inf"), float("-inf"), float("nan"), "1", None, True):
             with pytest.raises(ValueError, match=f"{name}: expected a finite number"):

@@ -219,6 +219,16 @@ def test_make_vec_env_native_is_the_default_and_refuses_other_envs() -> None:
     shaped = make_vec_env(ENV_ID, 2, seed=0, config=PPOConfig())
     assert isinstance(shaped.venv, VecProximityPenalty)
     assert shaped.venv.venv.vector_env.reward_weights.collision == PPOConfig().collision_weight
+    assert shaped.venv.venv.vector_env.reward_weights.time == -0.01  # the env's own
+    hurried = make_vec_env(ENV_ID, 2, seed=0, config=PPOConfig(time_weight=-0.03))
+    assert hurried.venv.venv.vector_env.reward_weights.time == -0.03
+    rewards = []
+    for venv in (shaped, hurried):
+        venv.reset()
+        rewards.append(venv.step(np.zeros((2, 2), dtype=np.float32))[1])
+    np.testing.assert_allclose(rewards[1] - rewards[0], -0.02, atol=1e-6)  # at rest
+    with pytest.raises(ValueError, match="time_weight: expected a number <= 0"):
+        PPOConfig(time_weight=0.01)
     with pytest.raises(ValueError, match=r"native.*CartPole-v1"):
         make_vec_env("CartPole-v1", 2, seed=0, vec_env="native")
 
