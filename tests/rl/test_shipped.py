@@ -30,10 +30,9 @@ FLOORS: dict[str, dict[str, float]] = {
                        "IAPF-Nav-Unknown-v0": 83.0, "IAPF-Nav-Dynamic-v0": 80.0},
     "ppo_iapf_nav.zip": {"IAPF-Nav-v0": 80.0},
     # issue 16's plain PPO on the mixture: paper >= 95%, trap >= 85%, unknown >= 90%, dynamic
-    # >= 90%, less 10; Clutter (target 85%, 84.0% on the 200 test seeds) is 70% on these 20
-    # seeds: its floor is that less 10, a regression floor
+    # >= 90%, clutter >= 85%, less 10 (on these 20 seeds when shipped: 100, 85, 100, 95, 80)
     "ppo.zip": {"IAPF-Nav-v0": 85.0, "IAPF-Nav-Trap-v0": 75.0, "IAPF-Nav-Unknown-v0": 80.0,
-                "IAPF-Nav-Dynamic-v0": 80.0, "IAPF-Nav-Clutter-v0": 60.0},
+                "IAPF-Nav-Dynamic-v0": 80.0, "IAPF-Nav-Clutter-v0": 75.0},
 }
 # the PPO models on the mixture miss their target (paper >= 93%) by more than 10 points (see the
 # README): what is asserted for them is a regression floor instead, their success on these 20
