@@ -5,17 +5,17 @@ that read ``n`` inputs; the same network with them reads ``n + n_beams``, the ne
 appended last (:class:`agents.rl.features.GoalFeatures`). Copying the old weights into the
 first ``n`` columns and zeros into the rest gives a policy and value function equal to the old
 ones at the start, so the run continues the old model's training rather than starting over.
+Both functions take what ``stable_baselines3.common.save_util.load_from_zip_file`` read, so
+that ``iapf-nav train --init`` reads the zip once.
 
-This module imports torch and stable-baselines3; import it lazily (the ``rl`` extra).
+This module imports torch; import it lazily (the ``rl`` extra).
 """
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import torch
-from stable_baselines3.common.save_util import load_from_zip_file
 
 __all__ = ["FIRST_LAYERS", "graft_parameters", "saved_near_range"]
 
@@ -23,25 +23,25 @@ __all__ = ["FIRST_LAYERS", "graft_parameters", "saved_near_range"]
 FIRST_LAYERS = ("mlp_extractor.policy_net.0.weight", "mlp_extractor.value_net.0.weight")
 
 
-def saved_near_range(path: str | Path) -> float:
-    """The ``near_range`` [m] a saved model's features extractor was built with (0: none)."""
-    data, _, _ = load_from_zip_file(str(path), device="cpu", print_system_info=False)
+def saved_near_range(data: dict[str, Any] | None) -> float:
+    """The ``near_range`` [m] a saved model's features extractor was built with (0: none),
+    from the zip's data (the first item of ``load_from_zip_file``)."""
     kwargs = (data or {}).get("policy_kwargs", {}).get("features_extractor_kwargs") or {}
     return float(kwargs.get("near_range", 0.0))
 
 
-def graft_parameters(model: Any, path: str | Path) -> int:
-    """Load the policy weights saved at ``path`` into ``model``, whose first layers may read
-    more inputs: their extra columns (the last ones) start at zero, so ``model`` computes what
-    the saved one did. Every other tensor must match in shape. The optimiser starts fresh (its
-    moments are per column). Returns the number of inputs added.
+def graft_parameters(model: Any, params: dict[str, Any] | None) -> int:
+    """Load a saved model's policy weights (``params``, the second item of
+    ``load_from_zip_file``) into ``model``, whose first layers may read more inputs: their
+    extra columns (the last ones) start at zero, so ``model`` computes what the saved one did.
+    Every other tensor must match in shape. The optimiser starts fresh (its moments are per
+    column). Returns the number of inputs added.
 
-    :raises ValueError: a tensor missing, extra or of another shape, or a first layer whose
-        saved input is wider than the model's.
+    :raises ValueError: no policy weights, a tensor missing, extra or of another shape, or a
+        first layer whose saved input is wider than the model's.
     """
-    _, params, _ = load_from_zip_file(str(path), device="cpu", print_system_info=False)
     if not params or "policy" not in params:
-        raise ValueError(f"init: expected a model zip with policy weights, got none in {path}")
+        raise ValueError("init: expected a model zip with policy weights, got none")
     source: dict[str, torch.Tensor] = params["policy"]
     target = model.policy.state_dict()
     if set(source) != set(target):

@@ -229,18 +229,22 @@ def train_ppo(env_id: EnvSpec = "IAPF-Nav-v0", timesteps: int = 1_000_000,
 
 
 def _load_init(model: Any, init: Path, near_range: float) -> None:
-    """``init``'s weights (and optimiser) into ``model``; a model without the near-range
-    features starting a run with them is grafted (:func:`agents.rl.graft.graft_parameters`)."""
+    """``init``'s weights (and optimiser) into ``model``, the zip read once; a model without
+    the near-range features starting a run with them is grafted
+    (:func:`agents.rl.graft.graft_parameters`)."""
+    from stable_baselines3.common.save_util import load_from_zip_file
+
     from agents.rl.graft import graft_parameters, saved_near_range
 
-    saved = saved_near_range(init)
+    data, params, _ = load_from_zip_file(str(init), device="cpu")
+    saved = saved_near_range(data)
     if near_range > 0 and saved == 0:
-        graft_parameters(model, init)
+        graft_parameters(model, params)
         return
     if saved != near_range:
         raise ValueError(f"near_range {near_range:g}: expected a model with the same near "
                          f"features, got one with near_range {saved:g}")
-    model.set_parameters(str(init), exact_match=True, device="cpu")
+    model.set_parameters(params, exact_match=True, device="cpu")
 
 
 def _first_line(error: BaseException, limit: int = 200) -> str:

@@ -10,6 +10,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from stable_baselines3.common.save_util import load_from_zip_file
 
 from agents.rl.config import PPOConfig
 from agents.rl.envs import make_vec_env
@@ -28,6 +29,12 @@ def _train(path: Path, config: PPOConfig, init: Path | None = None, seed: int = 
     return train_ppo("IAPF-Nav-v0", timesteps=64, n_envs=2, seed=seed, out=path,
                      config=config, init=init, progress_bar=False, tensorboard_log=None,
                      evaluate=False)
+
+
+def _read(path: Path) -> tuple[dict, dict]:
+    """A zip's data and parameters, as ``--init`` reads them."""
+    data, params, _ = load_from_zip_file(str(path), device="cpu")
+    return data, params
 
 
 @pytest.fixture(scope="module")
@@ -99,7 +106,7 @@ def test_the_grafted_network_computes_what_the_saved_one_did(base_model: Path) -
     venv = make_vec_env("IAPF-Nav-v0", 2, seed=0, config=config)
     try:
         model = build_model(venv, config, seed=0)
-        assert graft_parameters(model, base_model) == 32
+        assert graft_parameters(model, _read(base_model)[1]) == 32
     finally:
         venv.close()
     saved = load_ppo(base_model)
@@ -120,7 +127,8 @@ def test_a_run_with_near_features_starts_from_a_plain_model(base_model: Path,
                                                             tmp_path: Path) -> None:
     result = _train(tmp_path / "near.zip", PPOConfig(**TINY, near_range=1.0), base_model)
     assert result.config["near_range"] == 1.0
-    assert saved_near_range(result.path) == 1.0 and saved_near_range(base_model) == 0.0
+    assert saved_near_range(_read(result.path)[0]) == 1.0
+    assert saved_near_range(_read(base_model)[0]) == 0.0
     model = load_ppo(result.path)  # loads and acts on the env's raw observation
     assert model.policy.features_extractor.near_range == 1.0
     actions = model.predict(_clutter_observations(2), deterministic=True)[0]
@@ -137,6 +145,6 @@ def test_graft_refuses_another_network(base_model: Path) -> None:
     try:
         model = build_model(venv, config, seed=0)
         with pytest.raises(ValueError, match=r"init: expected .* of shape"):
-            graft_parameters(model, base_model)
+            graft_parameters(model, _read(base_model)[1])
     finally:
         venv.close()

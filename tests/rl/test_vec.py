@@ -3,6 +3,8 @@ single envs, the VecEnv methods, the wrappers on top, and PPO training through i
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -113,24 +115,31 @@ def test_vec_monitor_and_vec_normalize_work_on_top() -> None:
     assert all(episode["l"] <= 1000 for episode in episodes)
 
 
-def test_vector_proximity_penalty_equals_the_single_env_wrapper() -> None:
-    weight, margin = 0.05, 0.3
+def _shaped_steps(weight: float, margin: float, steps: int = 600,
+                  **approach: float) -> Iterator[tuple[dict, dict]]:
+    """The shaping on the native vector env and on two single envs, seeded alike and stepped
+    with the same random actions: the rewards asserted equal, each step's info pairs yielded
+    (``approach``: the wrappers' approach_weight and approach_margin)."""
     native = VecProximityPenalty(NativeVecEnv(IAPFNavVectorEnv(2, autoreset_mode=SAME)),
-                                 weight, margin)
-    dummy = DummyVecEnv([lambda: ProximityPenalty(gym.make(ENV_ID), weight, margin)
+                                 weight, margin, **approach)
+    dummy = DummyVecEnv([lambda: ProximityPenalty(gym.make(ENV_ID), weight, margin, **approach)
                          for _ in range(2)])
     native.seed(8)
     dummy.seed(8)
     native.reset()
     dummy.reset()
-    penalised = 0
-    for actions in _random_actions(600, 2, seed=2):
+    for actions in _random_actions(steps, 2, seed=2):
         mine, theirs = native.step(actions), dummy.step(actions)
         np.testing.assert_allclose(mine[1], theirs[1], rtol=0, atol=1e-6)
-        for info, expected in zip(mine[3], theirs[3], strict=True):
-            assert info["proximity_penalty"] == pytest.approx(expected["proximity_penalty"],
-                                                              abs=1e-12)
-            penalised += expected["proximity_penalty"] > 0
+        yield from zip(mine[3], theirs[3], strict=True)
+
+
+def test_vector_proximity_penalty_equals_the_single_env_wrapper() -> None:
+    penalised = 0
+    for info, expected in _shaped_steps(0.05, 0.3):
+        assert info["proximity_penalty"] == pytest.approx(expected["proximity_penalty"],
+                                                          abs=1e-12)
+        penalised += expected["proximity_penalty"] > 0
     assert penalised > 0
 
 
@@ -173,25 +182,13 @@ def test_approach_penalty_reads_the_diff_robots_forward_speed_only() -> None:
 
 
 def test_vector_approach_penalty_equals_the_single_env_wrapper() -> None:
-    kwargs = {"approach_weight": 0.3, "approach_margin": 0.6}
-    native = VecProximityPenalty(NativeVecEnv(IAPFNavVectorEnv(2, autoreset_mode=SAME)),
-                                 0.0, 0.3, **kwargs)
-    dummy = DummyVecEnv([lambda: ProximityPenalty(gym.make(ENV_ID), 0.0, 0.3, **kwargs)
-                         for _ in range(2)])
-    native.seed(8)
-    dummy.seed(8)
-    native.reset()
-    dummy.reset()
     charged = 0
-    for actions in _random_actions(600, 2, seed=2):
-        mine, theirs = native.step(actions), dummy.step(actions)
-        np.testing.assert_allclose(mine[1], theirs[1], rtol=0, atol=1e-6)
-        for info, expected in zip(mine[3], theirs[3], strict=True):
-            assert info["approach_penalty"] == pytest.approx(expected["approach_penalty"],
-                                                             abs=1e-12)
-            # the proximity weight is 0: the whole penalty is the approach term
-            assert info["proximity_penalty"] == info["approach_penalty"]
-            charged += expected["approach_penalty"] > 0
+    for info, expected in _shaped_steps(0.0, 0.3, approach_weight=0.3, approach_margin=0.6):
+        assert info["approach_penalty"] == pytest.approx(expected["approach_penalty"],
+                                                         abs=1e-12)
+        # the proximity weight is 0: the whole penalty is the approach term
+        assert info["proximity_penalty"] == info["approach_penalty"]
+        charged += expected["approach_penalty"] > 0
     assert charged > 0
 
 
