@@ -112,8 +112,11 @@ class PPOConfig:
         (:func:`agents.rl.graft.graft_parameters`).
     :param world_size: [m] the world size the features extractor assumes to turn the
         observation's goal offset back into metres (the paper's 25 x 20).
-    :param torch_threads: torch intra-op threads in the training process. 1: the env workers
-        need the other core, and a 128 x 128 MLP does not speed up with two threads.
+    :param torch_threads: torch intra-op threads in the training process. 2: the native vector
+        env steps in this process and is idle while PPO updates, so the second core of a
+        2-core machine serves the 4096-sample minibatches (training 36,100-38,600 env-steps/s
+        against 29,600-31,100 with 1 thread, 400k steps, alternating runs). Use 1 for
+        ``vec_env="subproc"`` or two runs side by side on 2 cores.
     :param n_envs: parallel envs (the native vector env's batch, or single-env workers).
         256: where the native env's per-call cost stops mattering (``bench train``).
     :param eval_freq: env steps between periodic evaluations (total over envs). 2M: about two
@@ -194,7 +197,7 @@ class PPOConfig:
     goal_features: bool = True
     near_range: float = 0.0
     world_size: tuple[float, float] = (25.0, 20.0)
-    torch_threads: int = 1
+    torch_threads: int = 2
     n_envs: int = 256
     eval_freq: int = 2_000_000
     eval_episodes: int = 50
