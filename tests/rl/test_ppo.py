@@ -282,3 +282,25 @@ def test_init_with_other_settings_is_a_clear_error(tmp_path: Path) -> None:
         train_ppo(ENV_ID, timesteps=256, n_envs=2, seed=5, out=tmp_path / "z.zip",
                   vec_env="dummy", config=TINY, progress_bar=False, tensorboard_log=None,
                   evaluate=False, init=tmp_path / "absent.zip")
+
+
+def test_training_runs_torch_on_the_configs_threads() -> None:
+    """Two by default: the native env idles while PPO updates, so the second core of a
+    2-core machine serves the minibatches (docs/learned.md, training throughput)."""
+    import torch
+
+    from agents.rl.model import build_model
+
+    assert PPOConfig().torch_threads == 2
+    threads = torch.get_num_threads()
+    try:
+        for wanted in (1, 2):
+            config = PPOConfig(n_envs=2, n_steps=8, batch_size=16, torch_threads=wanted)
+            venv = make_vec_env(ENV_ID, 2, seed=0, config=config)
+            try:
+                build_model(venv, config, seed=0)
+                assert torch.get_num_threads() == wanted
+            finally:
+                venv.close()
+    finally:
+        torch.set_num_threads(threads)
